@@ -1,0 +1,47 @@
+# Two commands do everything on a fresh Debian machine: `make bench` and `make test`.
+# Both install what is missing first (system packages, .venv, the package) and are cheap to
+# rerun once installed.
+
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed-stamp
+SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+APT_PACKAGES := libusb-1.0-0 libgomp1
+
+.PHONY: all install system-deps test bench lint clean-bench help
+
+all: help
+
+help:
+	@echo "make bench   install, generate synthetic data, prep, train, evaluate, write leaderboards"
+	@echo "make test    install if needed, run the test suite"
+	@echo "make lint    ruff"
+
+system-deps:
+	@missing=""; for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing system packages:$$missing"; \
+	  $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq $$missing; \
+	fi
+
+$(STAMP): pyproject.toml
+	@$(MAKE) --no-print-directory system-deps
+	@[ -x $(PY) ] || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	# torch is pinned to 2.13.0 (CPU wheel on local disk) in pyproject.toml; installing it
+	# first keeps any later resolution from pulling a CUDA build.
+	$(PY) -m pip install -q torch==2.13.0
+	$(PY) -m pip install -q -e '.[dev,fast]'
+	@touch $(STAMP)
+
+install: $(STAMP)
+
+test: install
+	$(PY) -m pytest
+
+bench: install
+	$(PY) benchmark/run.py --methods all
+
+lint: install
+	$(VENV)/bin/ruff check corri2p prep benchmark tests

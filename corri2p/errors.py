@@ -1,0 +1,50 @@
+"""Errors that the command-line tools report as one clear line instead of a traceback."""
+
+from __future__ import annotations
+
+import functools
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import TypeVar
+
+__all__ = ["Corri2pError", "InputError", "cli_errors"]
+
+
+class Corri2pError(Exception):
+    """Base class of every error the suite reports to the user as one line."""
+
+
+class InputError(Corri2pError):
+    """A bad input file: the message names the file and the problem.
+
+    >>> str(InputError("seq/00/velodyne/000001.bin", "truncated: 10 bytes, not a multiple of 16"))
+    'seq/00/velodyne/000001.bin: truncated: 10 bytes, not a multiple of 16'
+    """
+
+    def __init__(self, path: str | Path, problem: str):
+        self.path = str(path)
+        self.problem = problem
+        super().__init__(f"{self.path}: {problem}")
+
+
+F = TypeVar("F", bound=Callable[..., object])
+
+
+def cli_errors(main: F) -> F:
+    """Decorate a CLI ``main``: a :class:`Corri2pError` prints ``error: ...`` and exits 2;
+    Ctrl-C exits 130 with a one-line message."""
+
+    @functools.wraps(main)
+    def wrapper(*args, **kwargs):
+        try:
+            return main(*args, **kwargs)
+        except Corri2pError as e:
+            print(f"error: {e}", file=sys.stderr)
+            sys.exit(2)
+        except KeyboardInterrupt:
+            print("interrupted: partial work is kept; rerun the same command to resume",
+                  file=sys.stderr)
+            sys.exit(130)
+
+    return wrapper  # type: ignore[return-value]
