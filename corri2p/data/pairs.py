@@ -243,7 +243,7 @@ class PairFile:
         if not -len(self) <= index < len(self):
             raise IndexError(index)
         out = {}
-        for name, (dtype, _) in FIELDS.items():
+        for name in FIELDS:
             value = self._h5[name][index]
             out[name] = value.decode() if isinstance(value, bytes) else value
         return out
@@ -304,7 +304,8 @@ class PairDataset:
         crop = crop_hw if crop_hw is not None else self.attrs.get("crop_hw", stored_hw)
         self.crop_hw = (int(crop[0]), int(crop[1]))
         if self.crop_hw[0] > stored_hw[0] or self.crop_hw[1] > stored_hw[1]:
-            raise InputError(self.path, f"crop {self.crop_hw} larger than stored images {stored_hw}")
+            raise InputError(self.path,
+                             f"crop {self.crop_hw} larger than stored images {stored_hw}")
         self.num_points = stored_n if num_points is None else int(num_points)
         if self.num_points > stored_n:
             raise InputError(self.path, f"asked for {self.num_points} points, file has {stored_n}")

@@ -13,7 +13,8 @@ from torch import nn
 __all__ = ["mlp1d", "mlp2d", "ResidualConv", "UpBlock"]
 
 
-def _mlp(conv, norm, in_ch: int, channels: Sequence[int], last_act: bool, bias: bool) -> nn.Sequential:
+def _mlp(conv, norm, in_ch: int, channels: Sequence[int], last_act: bool,
+         bias: bool) -> nn.Sequential:
     layers: list[nn.Module] = []
     prev = in_ch
     for i, c in enumerate(channels):
@@ -26,13 +27,15 @@ def _mlp(conv, norm, in_ch: int, channels: Sequence[int], last_act: bool, bias: 
     return nn.Sequential(*layers)
 
 
-def mlp1d(in_ch: int, channels: Sequence[int], last_act: bool = True, bias: bool = False) -> nn.Sequential:
+def mlp1d(in_ch: int, channels: Sequence[int], last_act: bool = True,
+          bias: bool = False) -> nn.Sequential:
     """A shared per-point MLP (PointNet): 1x1 Conv1d + BatchNorm + ReLU per layer,
     ``(B, in_ch, N) -> (B, channels[-1], N)``; the last layer is linear unless ``last_act``."""
     return _mlp(nn.Conv1d, nn.BatchNorm1d, in_ch, channels, last_act, bias)
 
 
-def mlp2d(in_ch: int, channels: Sequence[int], last_act: bool = True, bias: bool = False) -> nn.Sequential:
+def mlp2d(in_ch: int, channels: Sequence[int], last_act: bool = True,
+          bias: bool = False) -> nn.Sequential:
     """The 2-D version of :func:`mlp1d` (1x1 Conv2d), ``(B, C, H, W)`` or ``(B, C, M, k)``."""
     return _mlp(nn.Conv2d, nn.BatchNorm2d, in_ch, channels, last_act, bias)
 

@@ -10,9 +10,17 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-__all__ = ["BasicBlock", "ResNetEncoder", "RESNET_LAYERS"]
+__all__ = ["BasicBlock", "ResNetEncoder", "RESNET_LAYERS", "encoder_grid"]
 
 RESNET_LAYERS = {"resnet18": (2, 2, 2, 2), "resnet34": (3, 4, 6, 3)}
+
+
+def encoder_grid(n: int, stride: int) -> int:
+    """Size of the ``stride`` map of an input of size n: each stride-2 layer maps n to
+    ``ceil(n / 2)`` (e.g. 80 -> 40, 20, 10, 5, 3)."""
+    while stride > 1:
+        n, stride = (n + 1) // 2, stride // 2
+    return n
 
 
 class BasicBlock(nn.Module):
@@ -52,6 +60,8 @@ class ResNetEncoder(nn.Module):
     def __init__(self, layers: Sequence[int] = RESNET_LAYERS["resnet34"], width: int = 64):
         super().__init__()
         w = int(width)
+        if len(layers) != 4:
+            raise ValueError(f"a ResNet has 4 stages, got layers={list(layers)}")
         self.channels = {"s2": w, "s4": w, "s8": 2 * w, "s16": 4 * w, "s32": 8 * w, "global": 8 * w}
         self.stem = nn.Sequential(
             nn.Conv2d(3, w, 7, stride=2, padding=3, bias=False), nn.BatchNorm2d(w),
@@ -81,7 +91,7 @@ class ResNetEncoder(nn.Module):
         x = self.stem(image)
         out["s2"] = x
         x = self.pool(x)
-        for name, stage in zip(("s4", "s8", "s16", "s32"), self.stages):
+        for name, stage in zip(("s4", "s8", "s16", "s32"), self.stages, strict=True):
             x = stage(x)
             out[name] = x
         out["global"] = x.mean(dim=(2, 3))

@@ -1,0 +1,32 @@
+#!/usr/bin/env python
+"""Speed and memory benchmarks; each writes its table to leaderboards/perf/.
+
+    python benchmark/perf.py prep      [options]   # prep frames/s per worker, 1 -> 2 workers
+    python benchmark/perf.py solvers   [options]   # pose solvers: time and success
+    python benchmark/perf.py model     [options]   # network size, FLOPs, inference, training
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(HERE))
+
+COMMANDS = {"prep": "perf_prep", "solvers": "perf_solvers", "model": "perf_model"}
+
+
+def main(argv: list[str] | None = None) -> None:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] not in COMMANDS:
+        print(__doc__.strip(), file=sys.stderr)
+        sys.exit(0 if argv and argv[0] in ("-h", "--help") else 2)
+    module = importlib.import_module(COMMANDS[argv[0]])
+    module.main(argv[1:])
+
+
+if __name__ == "__main__":
+    main()

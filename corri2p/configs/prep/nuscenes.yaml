@@ -1,0 +1,17 @@
+# The paper's nuScenes setting (official code): accumulate the sweep with sweeps at chain
+# offsets +-4, +-8, +-12, 0.3 m voxels, >= 45000 points, > 6000 in the image, top 100 rows cut
+# and images resized by 0.2 (900x1600 -> 160x320). No normals.
+dataset: nuscenes
+num_points: 40960
+voxel_size: 0.3
+normals: false
+top_crop: 100
+resize: 0.2
+crop_hw: [160, 320]
+store_hw: [160, 320]
+sweep_step: 2
+accumulate_offsets: [4, 8, 12]
+cam_max_dist: 10.0
+ego_box: [0.8, 2.7]
+min_points: 45000
+min_in_image: 6000

@@ -1,0 +1,393 @@
+"""The resumable, parallel, sharded engine shared by every prep step (KITTI, nuScenes).
+
+A prep step is a list of :class:`Task` (one raw frame each, assigned to a split) and a
+top-level function ``process(task, params) -> list[pair]`` that may raise
+:class:`~corri2p.errors.InputError` for bad input. The engine
+
+1. refuses to touch an output folder holding different work unless ``overwrite``;
+2. runs the tasks of this shard in a process pool (or in-process with ``workers=0``), writing
+   each task's result atomically to ``OUT/.staging/<task id>.npz`` (or a ``.skip.json`` with the
+   file and the reason), so a killed run, even by ``kill -9``, loses at most the tasks in flight
+   and a rerun of the same command continues where it stopped;
+3. once every task of every shard is staged, assembles ``train.h5`` / ``test.h5`` in task order
+   (so output never depends on worker count, shard count or completion order), writes
+   ``test_poses.csv`` and ``manifest.json``, and removes the staging folder.
+
+Every random choice of a task must be seeded from ``(seed, pair_id)`` so that a task's result is
+a pure function of its inputs.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import multiprocessing as mp
+import os
+import shutil
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from .. import __version__
+from ..errors import Corri2pError, InputError
+from .pairs import FIELDS, PairWriter
+
+__all__ = ["Task", "PrepResult", "run_prep", "SkippedFramesError", "Filtered"]
+
+STAGING = ".staging"
+ARRAY_FIELDS = [name for name, (dtype, _) in FIELDS.items() if dtype is not None]
+
+
+@dataclass(frozen=True)
+class Task:
+    """One unit of work: a raw frame that gives zero or more pairs of one split."""
+
+    task_id: str  # unique, file-name safe, e.g. "09-000123"
+    split: str  # "train" or "test"
+    payload: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class PrepResult:
+    out: Path
+    counts: dict[str, int]
+    skipped: list[dict[str, str]]
+    finished: bool  # False for a shard run that left tasks to other shards
+    seconds: float
+
+    @property
+    def outputs(self) -> dict[str, Path]:
+        return {s: self.out / f"{s}.h5" for s in self.counts}
+
+
+class Filtered(Exception):
+    """Raised by a task whose frame a protocol filter drops (not an error: it is counted in
+    the manifest under ``filtered`` by reason, e.g. ``fewer than 45000 points``)."""
+
+    def __init__(self, reason: str):
+        self.reason = reason
+        super().__init__(reason)
+
+
+class SkippedFramesError(Corri2pError):
+    """Some frames were skipped (and ``allow_skips`` was not given); the rest is written."""
+
+    def __init__(self, skipped: list[dict[str, str]], out: Path):
+        self.skipped = skipped
+        super().__init__(
+            f"{len(skipped)} frame(s) skipped (listed above and in {out / 'manifest.json'}); "
+            "the rest is written. Pass --allow-skips to accept this."
+        )
+
+
+def _safe_id(task_id: str) -> str:
+    return task_id.replace("/", "_")
+
+
+def _atomic_write_bytes(path: Path, write: Callable[[Any], None]) -> None:
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    with open(tmp, "wb") as fh:
+        write(fh)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _stage_result(staging: Path, task: Task, pairs: list[dict[str, Any]]) -> None:
+    arrays: dict[str, np.ndarray] = {}
+    if pairs:
+        for name in ARRAY_FIELDS:
+            arrays[name] = np.stack([np.asarray(p[name], dtype=FIELDS[name][0]) for p in pairs])
+    arrays["pair_id"] = np.array([p["pair_id"] for p in pairs], dtype=str)
+    arrays["source"] = np.array(
+        [p["source"] if isinstance(p.get("source"), str) else json.dumps(p.get("source", {}),
+                                                                          sort_keys=True)
+         for p in pairs], dtype=str)
+    _atomic_write_bytes(staging / f"{_safe_id(task.task_id)}.npz",
+                        lambda fh: np.savez(fh, **arrays))
+
+
+def _stage_skip(staging: Path, task: Task, path: str, reason: str) -> None:
+    text = json.dumps({"task": task.task_id, "file": path, "reason": reason}).encode()
+    _atomic_write_bytes(staging / f"{_safe_id(task.task_id)}.skip.json", lambda fh: fh.write(text))
+
+
+def _run_one(process: Callable, task: Task, params: Mapping[str, Any], staging: str) -> tuple:
+    """Worker body: process one task and stage its result; never raises for bad input."""
+    staging_path = Path(staging)
+    try:
+        pairs = process(task, params)
+    except Filtered as e:
+        text = json.dumps({"task": task.task_id, "reason": e.reason}).encode()
+        _atomic_write_bytes(staging_path / f"{_safe_id(task.task_id)}.filtered.json",
+                            lambda fh: fh.write(text))
+        return task.task_id, 0, None
+    except InputError as e:
+        _stage_skip(staging_path, task, e.path, e.problem)
+        return task.task_id, 0, (e.path, e.problem)
+    except Exception as e:  # a bug or an unforeseen input: report it with the task, keep going
+        reason = f"unexpected {e.__class__.__name__}: {e}"
+        _stage_skip(staging_path, task, task.task_id, reason)
+        return task.task_id, 0, (task.task_id, reason)
+    _stage_result(staging_path, task, pairs)
+    return task.task_id, len(pairs), None
+
+
+def _is_staged(staging: Path, task: Task) -> bool:
+    sid = _safe_id(task.task_id)
+    return any((staging / f"{sid}{ext}").exists() for ext in (".npz", ".skip.json",
+                                                                ".filtered.json"))
+
+
+def params_fingerprint(params: Mapping[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(params, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def sha256_file(path: Path, chunk: int = 1 << 22) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while block := fh.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _check_output_folder(out: Path, fingerprint: str, overwrite: bool) -> bool:
+    """Return True if ``out`` already holds the finished result of exactly this work."""
+    manifest = out / "manifest.json"
+    staging_params = out / STAGING / "params.json"
+    existing = None
+    if manifest.exists():
+        try:
+            existing = json.loads(manifest.read_text()).get("fingerprint")
+        except json.JSONDecodeError:
+            existing = "unreadable"
+    elif staging_params.exists():
+        existing = json.loads(staging_params.read_text()).get("fingerprint")
+    elif out.exists() and any(out.glob("*.h5")):
+        existing = "unknown"
+    if existing is None or existing == fingerprint:
+        return existing == fingerprint and manifest.exists()
+    if not overwrite:
+        raise Corri2pError(
+            f"{out}: holds prepared data of different parameters or inputs; "
+            "pass --overwrite to replace it, or choose another --out"
+        )
+    for name in ("train.h5", "test.h5", "test_poses.csv", "manifest.json"):
+        (out / name).unlink(missing_ok=True)
+    shutil.rmtree(out / STAGING, ignore_errors=True)
+    return False
+
+
+def _execute(
+    process: Callable,
+    tasks: Sequence[Task],
+    params: Mapping[str, Any],
+    staging: Path,
+    workers: int,
+    desc: str,
+) -> list[tuple]:
+    results = []
+    bar = tqdm(total=len(tasks), desc=desc, unit="frame", dynamic_ncols=True,
+               disable=None, file=sys.stderr)
+    t0 = time.perf_counter()
+
+    def done(res: tuple) -> None:
+        results.append(res)
+        bar.update(1)
+        bar.set_postfix(fps=f"{len(results) / max(time.perf_counter() - t0, 1e-9):.1f}",
+                        skipped=sum(r[2] is not None for r in results))
+
+    if workers <= 0:
+        for task in tasks:
+            done(_run_one(process, task, params, str(staging)))
+    else:
+        # spawn: open3d / OpenMP state must not be forked; one thread per worker process
+        saved = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
+        os.environ.update(OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+        try:
+            with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+                pending = set()
+                queue = list(tasks)
+                while queue or pending:
+                    while queue and len(pending) < 2 * workers:
+                        pending.add(pool.submit(_run_one, process, queue.pop(0), params,
+                                                str(staging)))
+                    finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in finished:
+                        done(fut.result())
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+    bar.close()
+    return results
+
+
+def _assemble(out: Path, staging: Path, tasks: Sequence[Task], attrs: Mapping[str, Any],
+              crop_hw: Mapping[str, Sequence[int]], compression: str | None) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for split in sorted({t.split for t in tasks}):
+        writer: PairWriter | None = None
+        n = 0
+        for task in tasks:
+            if task.split != split:
+                continue
+            f = staging / f"{_safe_id(task.task_id)}.npz"
+            if not f.exists():
+                continue
+            with np.load(f) as z:
+                if len(z["pair_id"]) == 0:
+                    continue
+                if writer is None:
+                    writer = PairWriter(
+                        out / f"{split}.h5", z["image"].shape[1:3], z["points"].shape[1],
+                        {**attrs, "split": split, "crop_hw": list(crop_hw[split])},
+                        compression,
+                    )
+                for i in range(len(z["pair_id"])):
+                    writer.append({name: z[name][i] for name in ARRAY_FIELDS}
+                                  | {"pair_id": str(z["pair_id"][i]),
+                                     "source": str(z["source"][i])})
+                    n += 1
+        if writer is not None:
+            writer.close()
+        counts[split] = n
+    return counts
+
+
+def _write_test_poses(out: Path) -> Path | None:
+    path = out / "test.h5"
+    if not path.exists():
+        return None
+    from .pairs import PairFile
+
+    with PairFile(path) as f:
+        ids = f.pair_ids
+        T = f.field("T_cam_pc")[:]
+    csv_path = out / "test_poses.csv"
+    tmp = csv_path.with_name(csv_path.name + ".partial")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["pair_id"] + [f"T_cam_pc_{r}{c}" for r in range(4) for c in range(4)])
+        for pid, M in zip(ids, T):
+            w.writerow([pid] + [repr(float(x)) for x in M.reshape(-1)])
+    os.replace(tmp, csv_path)
+    return csv_path
+
+
+def run_prep(
+    process: Callable[[Task, Mapping[str, Any]], list[dict[str, Any]]],
+    tasks: Sequence[Task],
+    out: str | Path,
+    params: Mapping[str, Any],
+    attrs: Mapping[str, Any],
+    crop_hw: Mapping[str, Sequence[int]],
+    inputs: Mapping[str, Any],
+    workers: int = 1,
+    num_shards: int = 1,
+    shard_index: int = 0,
+    overwrite: bool = False,
+    allow_skips: bool = False,
+    compression: str | None = None,
+    desc: str = "prep",
+) -> PrepResult:
+    """Run a prep step resumably; see the module docstring.
+
+    Args:
+        process: top-level (picklable) function turning a task into pair dicts.
+        tasks: every task of the job, in output order.
+        out: output folder.
+        params: everything the result depends on (preset, seed, inputs); its fingerprint
+            guards the folder against mixing different work.
+        attrs: pair-file attributes (dataset, preset, seed, ...).
+        crop_hw: per split, the crop the Dataset applies to stored images.
+        inputs: a description of the inputs for the manifest.
+        workers: processes (0 runs in this process).
+        num_shards, shard_index: run only tasks ``i`` with ``i % num_shards == shard_index``;
+            a later run with ``num_shards=1`` (the merge) finishes what is left and assembles.
+        allow_skips: do not raise :class:`SkippedFramesError` when frames were skipped.
+    Returns:
+        A :class:`PrepResult`.
+    """
+    t0 = time.perf_counter()
+    out = Path(out)
+    if not 0 <= shard_index < num_shards:
+        raise Corri2pError(f"--shard-index must be in [0, {num_shards}), got {shard_index}")
+    ids = [t.task_id for t in tasks]
+    if len(set(ids)) != len(ids):
+        raise Corri2pError("duplicate task ids")
+    fingerprint = params_fingerprint(params)
+    if _check_output_folder(out, fingerprint, overwrite):
+        manifest = json.loads((out / "manifest.json").read_text())
+        print(f"{out}: already prepared with these parameters "
+              f"({manifest['counts']}); nothing to do", file=sys.stderr)
+        result = PrepResult(out, manifest["counts"], manifest["skipped"], True,
+                            time.perf_counter() - t0)
+        if result.skipped and not allow_skips:
+            raise SkippedFramesError(result.skipped, out)
+        return result
+    staging = out / STAGING
+    staging.mkdir(parents=True, exist_ok=True)
+    (staging / "params.json").write_text(json.dumps({"fingerprint": fingerprint,
+                                                     "params": params}, default=str))
+    for stale in staging.glob("*.tmp*"):
+        stale.unlink(missing_ok=True)
+
+    mine = [t for i, t in enumerate(tasks) if i % num_shards == shard_index]
+    todo = [t for t in mine if not _is_staged(staging, t)]
+    if len(todo) < len(mine):
+        print(f"resuming: {len(mine) - len(todo)} of {len(mine)} frames already done",
+              file=sys.stderr)
+    shard_desc = desc if num_shards == 1 else f"{desc} [shard {shard_index + 1}/{num_shards}]"
+    _execute(process, todo, params, staging, workers, shard_desc)
+
+    missing = [t for t in tasks if not _is_staged(staging, t)]
+    skipped = []
+    for f in sorted(staging.glob("*.skip.json")):
+        skipped.append(json.loads(f.read_text()))
+    if missing:
+        print(f"shard {shard_index + 1}/{num_shards} done; {len(missing)} frames belong to "
+              "other shards. Run without --num-shards once all shards finished to merge.",
+              file=sys.stderr)
+        return PrepResult(out, {}, skipped, False, time.perf_counter() - t0)
+
+    filtered: dict[str, int] = {}
+    for f in sorted(staging.glob("*.filtered.json")):
+        reason = json.loads(f.read_text())["reason"]
+        filtered[reason] = filtered.get(reason, 0) + 1
+    counts = _assemble(out, staging, tasks, attrs, crop_hw, compression)
+    poses = _write_test_poses(out)
+    outputs = [out / f"{s}.h5" for s in counts if (out / f"{s}.h5").exists()]
+    if poses is not None:
+        outputs.append(poses)
+    manifest = {
+        "tool_version": f"corri2p {__version__}",
+        "fingerprint": fingerprint,
+        "params": params,
+        "inputs": inputs,
+        "counts": counts,
+        "num_frames": len(tasks),
+        "skipped": skipped,
+        "filtered": filtered,
+        "checksums": {p.name: sha256_file(p) for p in outputs},
+    }
+    tmp = out / "manifest.json.partial"
+    tmp.write_text(json.dumps(manifest, indent=2, default=str))
+    os.replace(tmp, out / "manifest.json")
+    shutil.rmtree(staging, ignore_errors=True)
+    for s in skipped:
+        print(f"skipped: {s['file']}: {s['reason']}", file=sys.stderr)
+    result = PrepResult(out, counts, skipped, True, time.perf_counter() - t0)
+    if skipped and not allow_skips:
+        raise SkippedFramesError(skipped, out)
+    return result

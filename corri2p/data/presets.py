@@ -1,0 +1,63 @@
+"""Prep presets: one dataclass of defaults, named YAML presets in ``corri2p/configs/prep/``,
+``key=value`` overrides; the preset name encodes its parameters so caches never collide."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from omegaconf import DictConfig
+
+from ..conf import build_conf
+from ..errors import Corri2pError
+
+__all__ = ["PrepPreset", "load_preset", "preset_name", "list_presets", "PRESET_DIR"]
+
+PRESET_DIR = Path(__file__).resolve().parent.parent / "configs" / "prep"
+
+
+@dataclass
+class PrepPreset:
+    dataset: str = "kitti"  # kitti | nuscenes
+    num_points: int = 40960
+    voxel_size: float = 0.1  # metres
+    normals: bool = True
+    normal_radius: float = 0.6
+    normal_max_nn: int = 30
+    top_crop: int = 0  # rows cut from the top of the raw image before resizing
+    resize: float = 0.5
+    crop_hw: list[int] = field(default_factory=lambda: [160, 512])  # test crop / train crop
+    store_hw: list[int] = field(default_factory=lambda: [184, 608])  # train images as stored
+    max_translation: float = 10.0
+    compression: str | None = None  # HDF5 filter for images
+    # nuScenes only
+    sweep_step: int = 2  # keep every n-th LIDAR_TOP sweep
+    accumulate_offsets: list[int] = field(default_factory=lambda: [4, 8, 12])
+    cam_max_dist: float = 10.0  # metres between the sweep's and the image's ego poses
+    ego_box: list[float] = field(default_factory=lambda: [0.8, 2.7])  # |x|, |y| in LiDAR frame
+    min_points: int = 45000  # after accumulation and voxels
+    min_in_image: int = 6000  # points projecting into the image with z > 0
+    label: str = ""  # a free tag appended to the name (e.g. "cpu")
+
+
+def preset_name(p: PrepPreset | DictConfig) -> str:
+    """A name that encodes the parameters, e.g. ``kitti-n40960-160x512-r0.5-v0.1``."""
+    h, w = p.crop_hw
+    name = f"{p.dataset}-n{p.num_points}-{h}x{w}-r{p.resize:g}-v{p.voxel_size:g}"
+    if p.top_crop:
+        name += f"-t{p.top_crop}"
+    if p.label:
+        name += f"-{p.label}"
+    return name
+
+
+def list_presets() -> list[str]:
+    return sorted(f.stem for f in PRESET_DIR.glob("*.yaml"))
+
+
+def load_preset(name: str, overrides: list[str] | tuple[str, ...] = ()) -> DictConfig:
+    """Load a named preset (``kitti``, ``kitti-cpu``, ``nuscenes``, ``nuscenes-cpu``, ...)."""
+    path = PRESET_DIR / f"{name}.yaml"
+    if not path.exists():
+        raise Corri2pError(f"unknown preset {name!r}; known: {', '.join(list_presets())}")
+    return build_conf(PrepPreset, path, overrides=overrides)

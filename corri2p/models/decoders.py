@@ -1,0 +1,98 @@
+"""Image and point decoders: fuse each modality's features with the weighted features of the
+other and bring them back to 1/4 image resolution and to every point."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from .layers import UpBlock, mlp1d
+from .pointnet.ops import interpolate_features, knn
+
+__all__ = ["ImageDecoder", "PointDecoder"]
+
+
+class ImageDecoder(nn.Module):
+    """``[F_WP^32, F_I^32]`` -> Res&pixelUp with ``[F_WP^16, F_I^16]`` -> Res&pixelUp with
+    ``F_I^8`` -> Res&pixelUp with ``[F_I^4, down(F_I^2)]``: a (B, out_ch, H/4, W/4) map.
+
+    Args:
+        img_ch: channels of the image encoder maps; pc_ch: of the point encoder.
+        fused: whether weighted point features come in (False for fusion ``none``).
+    Forward: image dict, P2IAF output (or None) -> (B, C_s4, H/4, W/4).
+    """
+
+    def __init__(self, img_ch: dict, pc_ch: dict, fused: bool = True):
+        super().__init__()
+        self.fused = fused
+        wb = pc_ch["node_b"] if fused else 0
+        wa = pc_ch["node_a"] if fused else 0
+        c4, c8, c16, c32 = img_ch["s4"], img_ch["s8"], img_ch["s16"], img_ch["s32"]
+        self.up16 = UpBlock(c32 + wb + c16 + wa, c16)
+        self.up8 = UpBlock(c16 + c8, c8)
+        self.up4 = UpBlock(c8 + c4 + img_ch["s2"], c4)
+        self.out_ch = c4
+
+    def forward(self, img: dict, to_image: dict | None) -> torch.Tensor:
+        s32, s16 = img["s32"], img["s16"]
+        if self.fused:
+            s32 = torch.cat((to_image["s32"], s32), dim=1)
+            s16 = torch.cat((to_image["s16"], s16), dim=1)
+        x = self.up16(s32, s16)
+        x = self.up8(x, img["s8"])
+        s4 = torch.cat((img["s4"], F.interpolate(img["s2"], size=img["s4"].shape[-2:],
+                                                 mode="bilinear", align_corners=False)), dim=1)
+        return self.up4(x, s4)
+
+
+class PointDecoder(nn.Module):
+    """PointNet + pointUp decoder (official CorrI2P layout, channels scaled by (Ca, Cb, Cg)).
+
+    node_b: ``PN([F_b, g_P, F_WI^32, g_I]) -> (2Cg, Cg, Cg)``; node_a: ``PN([F_a,
+    interp_b->a, F_WI^16]) -> (Cg, 2Ca, 2Ca)``; each point: ``PN([interp_a->p, interp_b->p,
+    first, second]) -> (4Ca, 4Ca, 2Ca)``. Interpolation over the ``k_interp`` nearest nodes.
+
+    Args:
+        pc_ch: point encoder channels; img_ch: image encoder channels.
+        fused: whether image information comes in (False for fusion ``none``: neither the
+            weighted image features nor the image global feature).
+    Forward: points (B, N, 3), point dict, I2PAF output (or None), image global (B, Cig) ->
+        (B, 2Ca, N).
+    """
+
+    def __init__(self, pc_ch: dict, img_ch: dict, fused: bool = True, k_interp: int = 3):
+        super().__init__()
+        self.fused = fused
+        self.k_interp = int(k_interp)
+        ca, cb, cg = pc_ch["node_a"], pc_ch["node_b"], pc_ch["global"]
+        img_b = img_ch["s32"] + img_ch["global"] if fused else 0
+        img_a = img_ch["s16"] if fused else 0
+        self.node_b_pn = mlp1d(cb + cg + img_b, [2 * cg, cg, cg], last_act=False)
+        self.node_a_pn = mlp1d(ca + cg + img_a, [cg, 2 * ca, 2 * ca], last_act=False)
+        self.point_pn = mlp1d(2 * ca + cg + pc_ch["first"] + pc_ch["second"],
+                              [4 * ca, 4 * ca, 2 * ca])
+        self.out_ch = 2 * ca
+
+    def forward(self, points: torch.Tensor, pc: dict, to_points: dict | None,
+                img_global: torch.Tensor | None) -> torch.Tensor:
+        node_a, node_b = pc["node_a"], pc["node_b"]
+        Mb = node_b.shape[1]
+        parts = [pc["node_b_feat"], pc["global"][..., None].expand(-1, -1, Mb)]
+        if self.fused:
+            parts += [to_points["node_b"], img_global[..., None].expand(-1, -1, Mb)]
+        up_b = self.node_b_pn(torch.cat(parts, dim=1))  # (B, Cg, Mb)
+
+        k = min(self.k_interp, Mb)
+        _, ab_idx = knn(node_a, node_b, k)
+        parts = [pc["node_a_feat"], interpolate_features(node_a, node_b, up_b, ab_idx)]
+        if self.fused:
+            parts.append(to_points["node_a"])
+        up_a = self.node_a_pn(torch.cat(parts, dim=1))  # (B, 2Ca, Ma)
+
+        _, pb_idx = knn(points, node_b, k)
+        pa_idx = pc["point_knn_a"][..., :k]
+        feats = torch.cat((interpolate_features(points, node_a, up_a, pa_idx),
+                           interpolate_features(points, node_b, up_b, pb_idx),
+                           pc["first"], pc["second"]), dim=1)
+        return self.point_pn(feats)

@@ -1,0 +1,257 @@
+"""Robust PnP solvers on 2D-3D correspondences: the paper's EPnP+RANSAC and fast alternatives.
+
+Every solver returns ``T_cam_pc`` (``X_cam = R X_pc + t``, OpenCV's rvec/tvec convention) and an
+inlier mask recomputed with the final pose: ``|| pi(K, T X_i) - uv_i || < threshold`` and z > 0.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from corri2p.geometry import project, se3_from_Rt, transform_points
+from corri2p.solvers.base import CorrespondenceProblem, PoseResult, PoseSolver, register_solver
+
+__all__ = [
+    "EPnPRansacPaper", "OpenCVUsac", "refine_gauss_newton", "OpenCVUsacMsac", "PoseLibLORansac", "reprojection_inliers",
+]
+
+
+def reprojection_inliers(problem: CorrespondenceProblem, T_cam_pc: np.ndarray,
+                         threshold: float) -> np.ndarray:
+    """(M,) bool: z > 0 and reprojection error below ``threshold`` pixels."""
+    uv, z = project(problem.K, transform_points(T_cam_pc, problem.xyz))
+    with np.errstate(invalid="ignore"):
+        err = np.linalg.norm(uv - problem.uv, axis=1)
+    return (z > 0) & (err < threshold)
+
+
+def _T_from_rvec(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
+    return se3_from_Rt(cv2.Rodrigues(np.asarray(rvec, np.float64).reshape(3))[0],
+                       np.asarray(tvec, np.float64).reshape(3))
+
+
+def refine_gauss_newton(problem: CorrespondenceProblem, T_cam_pc: np.ndarray,
+                        mask: np.ndarray, iterations: int = 4) -> np.ndarray:
+    """Least-squares reprojection refinement of ``T_cam_pc`` on the correspondences ``mask``.
+
+    Gauss-Newton on a left perturbation ``T <- [Rodrigues(w) | v] T``; per point
+    ``J = d pi / d p  [-[p]_x | I]`` with ``p = R X + t`` (2x6); stops early when the step is
+    below 1e-8. Returns the refined (4, 4) T_cam_pc.
+    """
+    K = problem.K
+    fx, fy = K[0, 0], K[1, 1]
+    X, uv = problem.xyz[mask], problem.uv[mask]
+    T = np.array(T_cam_pc, dtype=np.float64)
+    for _ in range(iterations):
+        p = X @ T[:3, :3].T + T[:3, 3]
+        z = p[:, 2]
+        if np.any(z <= 1e-9):
+            break
+        iz = 1.0 / z
+        u = fx * p[:, 0] * iz + K[0, 1] * p[:, 1] * iz + K[0, 2]
+        v = fy * p[:, 1] * iz + K[1, 2]
+        r = np.concatenate([u - uv[:, 0], v - uv[:, 1]])
+        n = len(z)
+        Jp = np.zeros((2 * n, 3))
+        Jp[:n, 0] = fx * iz
+        Jp[:n, 1] = K[0, 1] * iz
+        Jp[:n, 2] = -(fx * p[:, 0] + K[0, 1] * p[:, 1]) * iz * iz
+        Jp[n:, 1] = fy * iz
+        Jp[n:, 2] = -fy * p[:, 1] * iz * iz
+        pp = np.concatenate([p, p])
+        J = np.empty((2 * n, 6))
+        J[:, 0:3] = np.cross(pp, Jp)  # (-[p]_x)^T-applied: d/dw of (w x p) . Jp = (p x Jp) . w
+        J[:, 3:6] = Jp
+        try:
+            xi = np.linalg.solve(J.T @ J, -(J.T @ r))
+        except np.linalg.LinAlgError:
+            break
+        dT = se3_from_Rt(cv2.Rodrigues(xi[:3].reshape(3, 1))[0], xi[3:])
+        T = dT @ T
+        if np.linalg.norm(xi) < 1e-8:
+            break
+    return T
+
+
+def _finish(problem: CorrespondenceProblem, rvec, tvec, threshold: float, refine: str,
+            iterations: int, info: dict, refine_max_points: int | None = None,
+            seed: int | None = 0) -> PoseResult:
+    """Optional refinement on the inliers ('gn': :func:`refine_gauss_newton`, 'lm':
+    ``cv2.solvePnPRefineLM``, 'none'; on at most ``refine_max_points`` random inliers), then the
+    inlier mask of the final pose over all correspondences."""
+    T = _T_from_rvec(rvec, tvec)
+    inl = reprojection_inliers(problem, T, threshold)
+    ref = inl
+    if refine_max_points is not None and inl.sum() > refine_max_points:
+        idx = np.flatnonzero(inl)
+        pick = np.random.default_rng(seed).choice(idx, int(refine_max_points), replace=False)
+        ref = np.zeros_like(inl)
+        ref[pick] = True
+    if refine not in ("none", "gn", "lm"):
+        raise ValueError(f"refine must be 'none', 'gn' or 'lm', got {refine!r}")
+    if refine != "none" and inl.sum() >= 4:
+        if refine == "lm":
+            rvec, tvec = cv2.solvePnPRefineLM(problem.xyz[ref], problem.uv[ref], problem.K,
+                                              None,
+                                              np.asarray(rvec, np.float64).reshape(3, 1).copy(),
+                                              np.asarray(tvec, np.float64).reshape(3, 1).copy())
+            T = _T_from_rvec(rvec, tvec)
+        else:
+            T = refine_gauss_newton(problem, T, ref)
+        inl = reprojection_inliers(problem, T, threshold)
+    if not np.isfinite(T).all():
+        return PoseResult.failure("non-finite pose", iterations=iterations)
+    return PoseResult(T, True, inliers=inl, num_inliers=int(inl.sum()), iterations=iterations,
+                      info=info)
+
+
+@register_solver("epnp_ransac_paper")
+class EPnPRansacPaper(PoseSolver):
+    """The paper's solver: ``cv2.solvePnPRansac(flags=SOLVEPNP_EPNP, iterationsCount=500,
+    reprojectionError=1.0, confidence=0.99)`` (OpenCV default confidence), no extra refinement.
+    ``seed`` seeds OpenCV's global RNG before the call (None: leave it)."""
+
+    kind = "correspondence"
+    default_conf = {"iterations": 500, "threshold": 1.0, "confidence": 0.99, "seed": 0,
+                    "refine": "none"}
+
+    def _solve(self, p: CorrespondenceProblem) -> PoseResult:
+        c = self.conf
+        if p.n < 4:
+            return PoseResult.failure("fewer than 4 correspondences")
+        if c["seed"] is not None:
+            cv2.setRNGSeed(int(c["seed"]))
+        ok, rvec, tvec, inl = cv2.solvePnPRansac(
+            p.xyz, p.uv, p.K, None, iterationsCount=int(c["iterations"]),
+            reprojectionError=float(c["threshold"]), confidence=float(c["confidence"]),
+            flags=cv2.SOLVEPNP_EPNP)
+        if not ok or inl is None:
+            return PoseResult.failure("RANSAC found no model", iterations=int(c["iterations"]))
+        return _finish(p, rvec, tvec, c["threshold"], c["refine"], int(c["iterations"]),
+                       {"ransac_inliers": int(len(inl))})
+
+
+_USAC = {
+    "magsac": cv2.USAC_MAGSAC,
+    "accurate": cv2.USAC_ACCURATE,
+    "fast": cv2.USAC_FAST,
+    "default": cv2.USAC_DEFAULT,
+    "prosac": cv2.USAC_PROSAC,
+}
+
+
+class OpenCVUsac(PoseSolver):
+    """OpenCV USAC through ``solvePnPRansac(..., flags=USAC_<method>)`` (OpenCV's own preset of
+    sampler, score, local optimisation and polisher), then ``cv2.solvePnPRefineLM`` on the
+    inliers. Subclasses pick ``method``."""
+
+    kind = "correspondence"
+    method = "default"
+    default_conf = {"iterations": 10000, "threshold": 1.0, "confidence": 0.99, "seed": 0,
+                    "refine": "gn"}
+
+    def _ransac(self, p: CorrespondenceProblem):
+        c = self.conf
+        return cv2.solvePnPRansac(
+            p.xyz, p.uv, p.K, None, iterationsCount=int(c["iterations"]),
+            reprojectionError=float(c["threshold"]), confidence=float(c["confidence"]),
+            flags=_USAC[self.method])
+
+    def _solve(self, p: CorrespondenceProblem) -> PoseResult:
+        c = self.conf
+        if p.n < 4:
+            return PoseResult.failure("fewer than 4 correspondences")
+        if c["seed"] is not None:
+            cv2.setRNGSeed(int(c["seed"]))
+        try:
+            out = self._ransac(p)
+        except cv2.error as e:
+            return PoseResult.failure(f"cv2 error: {e.msg.strip()[:80]}")
+        ok, rvec, tvec, inl = out[0], out[-3], out[-2], out[-1]
+        if not ok or inl is None or len(inl) < 4:
+            return PoseResult.failure("USAC found no model")
+        return _finish(p, rvec, tvec, c["threshold"], c["refine"], 0,
+                       {"ransac_inliers": int(len(inl))}, c.get("refine_max_points"), c["seed"])
+
+
+for _m in ("magsac", "accurate", "fast", "default", "prosac"):
+    register_solver(f"opencv_usac_{_m}")(
+        type(f"OpenCVUsac_{_m}", (OpenCVUsac,), {"method": _m, "__doc__": OpenCVUsac.__doc__}))
+
+_LO = {"none": cv2.LOCAL_OPTIM_NULL, "inner": cv2.LOCAL_OPTIM_INNER_LO,
+       "inner_iter": cv2.LOCAL_OPTIM_INNER_AND_ITER_LO, "sigma": cv2.LOCAL_OPTIM_SIGMA}
+_SCORE = {"msac": cv2.SCORE_METHOD_MSAC, "ransac": cv2.SCORE_METHOD_RANSAC,
+          "magsac": cv2.SCORE_METHOD_MAGSAC}
+
+
+@register_solver("opencv_usac_msac")
+class OpenCVUsacMsac(OpenCVUsac):
+    """OpenCV USAC configured through ``cv2.UsacParams``: uniform sampling, MSAC score, no local
+    optimisation (``lo``), least-squares polisher; hypotheses are scored on at most
+    ``max_points`` random correspondences (None: all); then a Gauss-Newton refinement on at most
+    ``refine_max_points`` random inliers of the full set, and the inlier mask over all
+    correspondences. Adaptive termination at ``confidence``; ``seed`` drives USAC's generator
+    and both subsets."""
+
+    default_conf = {**OpenCVUsac.default_conf, "lo": "none", "score": "msac",
+                    "max_points": 2000, "refine_max_points": 1000}
+
+    def _ransac(self, p: CorrespondenceProblem):
+        c = self.conf
+        if c["max_points"] is not None and p.n > c["max_points"]:
+            pick = np.random.default_rng(c["seed"]).choice(p.n, int(c["max_points"]),
+                                                           replace=False)
+            p = CorrespondenceProblem(p.uv[pick], p.xyz[pick], p.K)
+        prm = cv2.UsacParams()
+        prm.threshold = float(c["threshold"])
+        prm.confidence = float(c["confidence"])
+        prm.maxIterations = int(c["iterations"])
+        prm.loMethod = _LO[c["lo"]]
+        prm.score = _SCORE[c["score"]]
+        prm.sampler = cv2.SAMPLING_UNIFORM
+        prm.final_polisher = cv2.LSQ_POLISHER
+        prm.randomGeneratorState = int(c["seed"] or 0)
+        return cv2.solvePnPRansac(p.xyz, p.uv, p.K, None, params=prm)
+
+
+@register_solver("poselib_lo_ransac")
+class PoseLibLORansac(PoseSolver):
+    """PoseLib ``estimate_absolute_pose``: P3P LO-RANSAC plus its own non-linear refinement on
+    the inliers (``bundle_opt``), optionally followed by ``cv2.solvePnPRefineLM``.
+
+    Adaptive termination at ``success_prob`` after at least ``min_iterations``. Needs the
+    optional ``poselib`` package (``pip install corri2p[fast]``).
+    """
+
+    kind = "correspondence"
+    default_conf = {"threshold": 1.0, "success_prob": 0.99, "min_iterations": 50,
+                    "max_iterations": 10000, "dyn_num_trials_mult": 1.0, "seed": 0,
+                    "refine": "none",
+                    "bundle_loss": "CAUCHY", "bundle_iterations": 25}
+
+    def _solve(self, p: CorrespondenceProblem) -> PoseResult:
+        import poselib
+
+        c = self.conf
+        if p.n < 4:
+            return PoseResult.failure("fewer than 4 correspondences")
+        K = p.K
+        camera = {"model": "PINHOLE", "width": 0, "height": 0,
+                  "params": [K[0, 0], K[1, 1], K[0, 2], K[1, 2]]}
+        ransac = {"max_reproj_error": float(c["threshold"]),
+                  "success_prob": float(c["success_prob"]),
+                  "min_iterations": int(c["min_iterations"]),
+                  "max_iterations": int(c["max_iterations"]),
+                  "dyn_num_trials_mult": float(c["dyn_num_trials_mult"]),
+                  "seed": int(c["seed"] or 0)}
+        bundle = {"loss_type": c["bundle_loss"], "loss_scale": float(c["threshold"]),
+                  "max_iterations": int(c["bundle_iterations"])}
+        pose, info = poselib.estimate_absolute_pose(p.uv, p.xyz, camera, ransac, bundle)
+        if info.get("num_inliers", 0) < 4:
+            return PoseResult.failure("LO-RANSAC found no model",
+                                      iterations=int(info.get("iterations", 0)))
+        rvec = cv2.Rodrigues(np.asarray(pose.R))[0]
+        return _finish(p, rvec, np.asarray(pose.t), c["threshold"], c["refine"],
+                       int(info.get("iterations", 0)),
+                       {"ransac_inliers": int(info.get("num_inliers", 0))})
