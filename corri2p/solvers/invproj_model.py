@@ -115,7 +115,12 @@ class FrustumCost:
         return rodrigues(x[:, :3])
 
     def _project(self, X: np.ndarray, R: np.ndarray, t: np.ndarray):
-        q = np.matmul(X[None], np.swapaxes(R, 1, 2))  # (B, N, 3)
+        """q = R X (B, N, 3) by explicit broadcasting (faster than matmul for 3x3)."""
+        q = np.empty((len(R), len(X), 3))
+        for k in range(3):
+            np.multiply(R[:, k, 0, None], X[None, :, 0], out=q[..., k])
+            q[..., k] += R[:, k, 1, None] * X[None, :, 1]
+            q[..., k] += R[:, k, 2, None] * X[None, :, 2]
         p = q + t[:, None, :]
         K = self.K
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -180,8 +185,9 @@ class FrustumCost:
     def jacobian_blocks(self, cache):
         """Residuals and Jacobians of the non-zero blocks.
 
-        Returns list of (b (A,), r (A, k), J (A, k, P)) for the in-blocks (k = 3) and the
-        out-blocks (k = 1); zero blocks have zero gradient and are left out.
+        Returns a list of (offset, b (A,), n (A,), r (A, k), J (A, k, P)): restart b, block
+        ``offset + n`` (in-blocks first: offset 0, k = 3; then out-blocks: offset Ni, k = 1);
+        zero blocks have zero gradient and are left out.
         """
         lo, hi = self.lo, self.hi
         qi, pi_, izi, ui, vi, ru, rv, rz = cache["inside"]
@@ -197,7 +203,7 @@ class FrustumCost:
             G = np.stack([su[:, None] * du, sv[:, None] * dv, gz], axis=1)  # (A, 3, 3)
             J = G @ self._dpdx(self.points_in, qi, b, n, cache)
             r = np.stack([ru[b, n], rv[b, n], rz[b, n]], axis=1)
-            out.append((b, r, J))
+            out.append((0, b, n, r, J))
         qo, po, izo, uo, vo, ro, ind = cache["outside"]
         b, n = np.nonzero(ind)
         if len(b):
@@ -206,5 +212,5 @@ class FrustumCost:
             G = (-np.sign(uo[b, n] - c[0])[:, None] * du
                  - np.sign(vo[b, n] - c[1])[:, None] * dv)
             J = G[:, None, :] @ self._dpdx(self.points_out, qo, b, n, cache)
-            out.append((b, ro[b, n][:, None], J))
+            out.append((len(self.points_in), b, n, ro[b, n][:, None], J))
         return out

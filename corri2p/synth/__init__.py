@@ -1,0 +1,203 @@
+"""Synthetic KITTI-odometry and nuScenes raw data, written in the real on-disk formats.
+
+Procedural street scenes (:mod:`.scene`) rendered with open3d ray casting by a spinning LiDAR
+(:mod:`.lidar`) and pinhole colour cameras (:mod:`.camera`); see ``docs/SYNTH.md``.
+
+>>> generate_kitti("data/raw/synth-kitti", size="tiny")  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+
+from tqdm import tqdm
+
+from ..errors import Corri2pError
+from .lidar import hdl32, hdl64
+
+__all__ = ["generate_kitti", "generate_nuscenes", "SIZES", "MINI_SCENES"]
+
+
+@dataclass(frozen=True)
+class Size:
+    """Default amounts of one named size (explicit arguments override them)."""
+
+    kitti_frames: dict[str, int]
+    kitti_az_step: float
+    nus_scenes: int
+    nus_sweeps: int
+    nus_cam_hz: float
+    nus_cam_scale: float
+
+
+SIZES = {
+    # tests: seconds; full image sizes, key-frame cameras rendered at half resolution
+    "tiny": Size({"00": 3, "09": 3}, 0.2, 3, 40, 2.0, 0.5),
+    # make bench: a few minutes on 2 cores, a few hundred KITTI pairs, 10 nuScenes scenes
+    "bench": Size({"00": 100, "01": 50, "09": 40, "10": 40}, 0.2, 10, 100, 4.0, 0.5),
+}
+
+# Official v1.0-mini scene names (nuscenes.utils.splits): a day scene of mini_train, a day
+# scene of mini_val and a night scene first, so that any N >= 3 covers both splits and nights.
+MINI_SCENES = ("scene-0061", "scene-0103", "scene-1077", "scene-0553", "scene-0916",
+               "scene-0655", "scene-1094", "scene-0757", "scene-0796", "scene-1100")
+MINI_NIGHT = {"scene-1077", "scene-1094", "scene-1100"}
+
+
+def _prepare_out(paths: list[Path], overwrite: bool) -> None:
+    existing = [p for p in paths if p.exists()]
+    if existing and not overwrite:
+        raise Corri2pError(f"{existing[0]} exists: pass overwrite=True (--overwrite) to replace")
+    for p in existing:
+        shutil.rmtree(p) if p.is_dir() else p.unlink()
+
+
+def _kitti_job(args):
+    from .kitti_writer import write_sequence
+
+    root, seq, n, seed, az, ids_root = args
+    write_sequence(root, seq, n, seed, hdl64(az), ids_root=ids_root)
+    return n
+
+
+def generate_kitti(out: str | Path, sequences: tuple[str, ...] | list[str] | None = None,
+                   frames: int | None = None, seed: int = 0, size: str = "bench",
+                   az_step_deg: float | None = None, workers: int = 1,
+                   ids_out: str | Path | None = None, overwrite: bool = False) -> Path:
+    """Write a synthetic KITTI-odometry dataset under ``out`` and return ``out``.
+
+    Args:
+        sequences: two-digit sequence names (default: those of ``size``); 00-02 use KITTI's
+            1241x376 calibration, 03 1242x375, 04 and later 1226x370.
+        frames: frames per sequence (default: per sequence from ``size``).
+        seed: the same seed gives byte-identical files.
+        az_step_deg: LiDAR azimuth step (HDL-64E: 0.2; coarser gives fewer points, faster).
+        workers: processes, one sequence each (results do not depend on it).
+        ids_out: optional folder for per-pixel and per-point object ids (tests).
+    """
+    sz = SIZES[size]
+    out = Path(out)
+    seqs = list(sequences) if sequences else list(sz.kitti_frames)
+    counts = {s: frames if frames is not None else sz.kitti_frames.get(s, 50) for s in seqs}
+    az = sz.kitti_az_step if az_step_deg is None else az_step_deg
+    _prepare_out([out / "sequences" / s for s in seqs] + [out / "poses" / f"{s}.txt"
+                                                           for s in seqs], overwrite)
+    ids_root = Path(ids_out) if ids_out is not None else None
+    jobs = [(out, s, counts[s], seed, az, ids_root) for s in seqs]
+    with tqdm(total=sum(counts.values()), desc="synth kitti", unit="frame") as bar:
+        if workers <= 1:
+            from .kitti_writer import write_sequence
+
+            for root, s, n, sd, a, ir in jobs:
+                write_sequence(root, s, n, sd, hdl64(a), ids_root=ir, progress=bar)
+        else:
+            with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as ex:
+                for n in ex.map(_kitti_job, jobs):
+                    bar.update(n)
+    return out
+
+
+def _static_tables() -> dict[str, list]:
+    from .nuscenes_writer import token
+
+    cats = ["human.pedestrian.adult", "vehicle.car", "vehicle.truck", "vehicle.bus.rigid",
+            "vehicle.bicycle", "movable_object.barrier", "movable_object.trafficcone",
+            "static_object.bicycle_rack"]
+    attrs = ["vehicle.moving", "vehicle.parked", "vehicle.stopped", "pedestrian.moving",
+             "pedestrian.standing", "cycle.with_rider", "cycle.without_rider"]
+    vis = [("1", "v0-40"), ("2", "v40-60"), ("3", "v60-80"), ("4", "v80-100")]
+    return {
+        "category": [dict(token=token("category", c), name=c, description=f"synthetic {c}")
+                     for c in cats],
+        "attribute": [dict(token=token("attribute", a), name=a, description=f"synthetic {a}")
+                      for a in attrs],
+        "visibility": [dict(token=t, level=lv, description=f"visibility of the instance {lv}")
+                       for t, lv in vis],
+        "sensor": [dict(token=token("sensor", "LIDAR_TOP"), channel="LIDAR_TOP",
+                        modality="lidar"),
+                   dict(token=token("sensor", "CAM_FRONT"), channel="CAM_FRONT",
+                        modality="camera")],
+    }
+
+
+_DYNAMIC = ("instance", "calibrated_sensor", "ego_pose", "log", "scene", "sample",
+            "sample_data", "sample_annotation", "map")
+
+
+def _scene_names(version: str, n: int) -> list[tuple[str, bool]]:
+    if version.endswith("mini"):
+        if n > len(MINI_SCENES):
+            raise Corri2pError(f"{version} has {len(MINI_SCENES)} scenes, asked for {n}")
+        return [(s, s in MINI_NIGHT) for s in MINI_SCENES[:n]]
+    from nuscenes.utils import splits
+
+    if version.endswith("test"):
+        names = list(splits.test)
+    else:  # alternate official train and val scenes so that both splits are present
+        names = [x for pair in zip(splits.train, splits.val) for x in pair]
+    return [(s, i % 4 == 3) for i, s in enumerate(names[:n])]
+
+
+def _nus_job(args):
+    from .nuscenes_writer import write_scene
+
+    root, version, spec, seed, az, scale, ids_root = args
+    tables = {k: [] for k in _DYNAMIC}
+    write_scene(root, version, spec, seed, hdl32(az), tables, cam_scale=scale,
+                ids_root=ids_root)
+    return tables
+
+
+def generate_nuscenes(out: str | Path, version: str = "v1.0-mini", scenes: int | None = None,
+                      seed: int = 0, size: str = "bench", sweeps: int | None = None,
+                      cam_hz: float | None = None, cam_scale: float | None = None,
+                      az_step_deg: float = 1 / 3, workers: int = 1,
+                      ids_out: str | Path | None = None, overwrite: bool = False) -> Path:
+    """Write a synthetic nuScenes release (tables + samples/sweeps/maps) under ``out``.
+
+    Args:
+        version: ``v1.0-mini`` uses the official mini scene names (mini_train/mini_val, with
+            the real night scenes 1077, 1094, 1100 at night); other versions take names from
+            the official train/val (or test) split.
+        scenes: number of scenes (default from ``size``); sweeps: LiDAR sweeps a scene (20 Hz,
+            a key frame every 10th); cam_hz: CAM_FRONT rate (key frames at 2 Hz included);
+        cam_scale: render the camera at this fraction of 1600x900 and upsample (1.0: exact).
+        workers: processes, one scene each (results do not depend on it).
+        ids_out: optional folder for per-pixel and per-point object ids (tests).
+    """
+    from .nuscenes_writer import SceneSpec
+
+    sz = SIZES[size]
+    out = Path(out)
+    n = sz.nus_scenes if scenes is None else scenes
+    specs = [SceneSpec(name, night, sweeps or sz.nus_sweeps, cam_hz or sz.nus_cam_hz, i)
+             for i, (name, night) in enumerate(_scene_names(version, n))]
+    _prepare_out([out / version, out / "samples", out / "sweeps", out / "maps"], overwrite)
+    scale = sz.nus_cam_scale if cam_scale is None else cam_scale
+    ids_root = Path(ids_out) if ids_out is not None else None
+    jobs = [(out, version, sp, seed, az_step_deg, scale, ids_root) for sp in specs]
+    tables = _static_tables() | {k: [] for k in _DYNAMIC}
+    with tqdm(total=len(specs), desc="synth nuscenes", unit="scene") as bar:
+        if workers <= 1:
+            results = []
+            for job in jobs:
+                results.append(_nus_job(job))
+                bar.update(1)
+        else:
+            with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as ex:
+                results = []
+                for r in ex.map(_nus_job, jobs):
+                    results.append(r)
+                    bar.update(1)
+    for r in results:
+        for k, rows in r.items():
+            tables[k].extend(rows)
+    (out / version).mkdir(parents=True, exist_ok=True)
+    for name, rows in tables.items():
+        (out / version / f"{name}.json").write_text(json.dumps(rows, indent=0))
+    return out

@@ -123,7 +123,7 @@ def render(scene: Scene, K: np.ndarray, width: int, height: int, T_map_cam: np.n
         haze = (1 - np.exp(-t[hit] / 500.0))[:, None]
         col = col * (1 - haze) + haze * np.array([0.78, 0.84, 0.9], np.float32)
     out[hit] = col
-    out += rng.normal(0.0, light.noise_sigma, out.shape).astype(np.float32)
+    out += np.float32(light.noise_sigma) * rng.standard_normal(out.shape, dtype=np.float32)
     rgb = np.clip(out * 255 + 0.5, 0, 255).astype(np.uint8).reshape(height, width, 3)
     ids = np.zeros(len(d), np.int32)
     ids[hit] = obj

@@ -46,6 +46,7 @@ class Scene:
     city: City
     texture_seed: int
     n_triangles: int
+    ego_obj: int  # object id of the recording vehicle (no triangles in the scene mesh)
 
 
 class MeshBuilder:
@@ -88,7 +89,7 @@ class MeshBuilder:
     def legacy(self, mesh: o3d.geometry.TriangleMesh, obj: int, mat: int) -> None:
         self.add(np.asarray(mesh.vertices), np.asarray(mesh.triangles), obj, mat)
 
-    def build(self, city: City, texture_seed: int) -> Scene:
+    def build(self, city: City, texture_seed: int, ego_obj: int = 0) -> Scene:
         verts = np.concatenate(self.verts)
         tris = np.concatenate(self.tris).astype(np.uint32)
         rc = o3d.t.geometry.RaycastingScene()
@@ -103,6 +104,7 @@ class MeshBuilder:
             city=city,
             texture_seed=texture_seed,
             n_triangles=len(tris),
+            ego_obj=ego_obj,
         )
 
 
@@ -303,6 +305,7 @@ def build_scene(seed: int, n_streets: int = 5) -> Scene:
     rng = np.random.default_rng(seed)
     city = make_city(rng, n_streets)
     b = MeshBuilder()
+    ego = b.new_object("ego", [0.9, 0.9, 0.9])
     ext = 60.0
     lo = np.array([city.xs[0] - ext, city.ys[0] - ext])
     hi = np.array([city.xs[-1] + ext, city.ys[-1] + ext])
@@ -320,4 +323,4 @@ def build_scene(seed: int, n_streets: int = 5) -> Scene:
             _block(b, rng, xe[i] + hxe[i], ye[j] + hye[j], xe[i + 1] - hxe[i + 1],
                    ye[j + 1] - hye[j + 1])
     _parked_cars(b, rng, city)
-    return b.build(city, texture_seed=int(rng.integers(1 << 30)))
+    return b.build(city, texture_seed=int(rng.integers(1 << 30)), ego_obj=ego)

@@ -7,6 +7,8 @@ image *and* in the intensity channel). All functions are vectorised over N hits.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 # Materials (per triangle).
@@ -16,14 +18,16 @@ TRUNK, FOLIAGE, CAR_BODY, CAR_GLASS, TIRE, FENCE, EGO = range(8, 15)
 _MASK32 = 0xFFFFFFFF
 
 
+@lru_cache(maxsize=16)
+def _table(seed: int) -> np.ndarray:
+    return np.random.default_rng(seed & _MASK32).random((256, 256), dtype=np.float32)
+
+
 def hash01(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray | int, seed: int) -> np.ndarray:
-    """Deterministic lattice hash of integer coordinates to [0, 1), shape of the broadcast."""
-    h = (np.asarray(ix, np.int64) * 73856093) ^ (np.asarray(iy, np.int64) * 19349663)
-    h = (h ^ (np.asarray(iz, np.int64) * 83492791) ^ ((seed * 2654435761) & _MASK32)) & _MASK32
-    for _ in range(2):
-        h = ((h ^ (h >> 16)) * 0x45D9F3B) & _MASK32
-    h = h ^ (h >> 16)
-    return (h & 0xFFFFFF).astype(np.float32) / np.float32(1 << 24)
+    """Deterministic pseudo-random value in [0, 1) of integer lattice points (a 256 x 256
+    table per seed, so the pattern repeats every 256 lattice units)."""
+    ix, iy, iz = (np.asarray(a).astype(np.int32) for a in (ix, iy, iz))
+    return _table(seed)[(ix + 97 * iz) & 255, (iy + 31 * iz + (ix >> 8) * 17) & 255]
 
 
 def value_noise2(x: np.ndarray, y: np.ndarray, seed: int) -> np.ndarray:
@@ -155,7 +159,7 @@ def _facade(params, color, p: np.ndarray, n: np.ndarray, seed: int, night: bool)
     refl = np.where(win | shop, 0.06, np.where(frame, 0.5, 0.3 + 0.25 * color.mean(1)))
     emis = np.zeros_like(albedo)
     if night:
-        lit = (win | shop) & (hash01(np.floor(s / sp), floor, 9, seed + int(1)) > 0.55)
+        lit = (win | shop) & (hash01(np.floor(s / sp), floor, 9, seed + 1) > 0.55)
         emis[lit] = (0.85, 0.7, 0.4)
     return albedo, refl, emis
 
@@ -193,26 +197,29 @@ def shade(scene, p: np.ndarray, n: np.ndarray, obj: np.ndarray, mat: np.ndarray,
     refl = np.zeros(N, np.float32)
     emis = np.zeros((N, 3), np.float32)
     seed = scene.texture_seed
-    color = scene.obj_color[obj]
-    params = scene.obj_params[obj]
+    order = np.argsort(mat, kind="stable")
+    bounds = np.searchsorted(mat[order], np.arange(EGO + 2))
+    groups = {m: order[bounds[m]:bounds[m + 1]] for m in range(EGO + 1)
+              if bounds[m + 1] > bounds[m]}
 
-    def put(m, a, r, e=None):
-        albedo[m], refl[m] = a, r
+    def put(i, a, r, e=None):
+        albedo[i], refl[i] = a, r
         if e is not None:
-            emis[m] = e
+            emis[i] = e
 
-    m = mat == ROAD
-    if m.any():
-        put(m, *_road(scene.city, p[m], seed))
-    m = mat == BLOCK_TOP
-    if m.any():
-        put(m, *_block_top(params[m], p[m], seed))
-    m = mat == FACADE
-    if m.any():
-        put(m, *_facade(params[m], color[m], p[m], n[m], seed + obj[m] % 7, night))
-    m = mat == SIGN
-    if m.any():
-        put(m, *_sign(params[m], p[m], seed))
+    if ROAD in groups:
+        i = groups[ROAD]
+        put(i, *_road(scene.city, p[i], seed))
+    if BLOCK_TOP in groups:
+        i = groups[BLOCK_TOP]
+        put(i, *_block_top(scene.obj_params[obj[i]], p[i], seed))
+    if FACADE in groups:
+        i = groups[FACADE]
+        o = obj[i]
+        put(i, *_facade(scene.obj_params[o], scene.obj_color[o], p[i], n[i], seed, night))
+    if SIGN in groups:
+        i = groups[SIGN]
+        put(i, *_sign(scene.obj_params[obj[i]], p[i], seed))
     simple = {  # material: (noise scale in 1/m, noise amount, reflectivity)
         KERB: (3.0, 0.15, 0.35), ROOF: (1.0, 0.2, 0.2), POLE: (2.0, 0.1, 0.5),
         LAMP: (1.0, 0.05, 0.5), TRUNK: (4.0, 0.4, 0.3), FOLIAGE: (2.2, 0.7, 0.35),
@@ -220,11 +227,14 @@ def shade(scene, p: np.ndarray, n: np.ndarray, obj: np.ndarray, mat: np.ndarray,
         FENCE: (2.0, 0.3, 0.3), EGO: (1.0, 0.05, 0.3),
     }
     for material, (freq, amount, r) in simple.items():
-        m = mat == material
-        if not m.any():
+        if material not in groups:
             continue
+        m = groups[material]
         q = p[m] * freq
-        base = color[m] if material not in _FIXED else np.asarray(_FIXED[material], np.float32)
+        if material in _FIXED:
+            base = np.asarray(_FIXED[material], np.float32)
+        else:
+            base = scene.obj_color[obj[m]]
         noise = value_noise3(q, seed + material) * 0.6 + value_noise3(q * 2.7, seed + 50) * 0.4
         a = base * (1 - amount + 2 * amount * noise)[:, None]
         if material == CAR_BODY:

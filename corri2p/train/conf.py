@@ -39,7 +39,7 @@ class ValConf:
     max_pairs: int = 64  # 0: all test pairs
     batch_size: int = 4
     score_threshold: float = 0.9
-    solver: str = "epnp_ransac_paper"  # "" skips pose estimation
+    solver: str = "epnp_ransac_paper"  # "none" skips pose estimation
 
 
 @dataclass
@@ -51,6 +51,7 @@ class TrainConf:
     test_file: str = "test.h5"
     out: str = ""  # run folder; default outputs/train/<method>-<profile>-<conf hash>
     num_points: int = 0  # 0: every stored point
+    redraw_transform: bool = True  # a new random ground-plane transform per training item
     epochs: int = 25
     batch_size: int = 24  # per process
     lr: float = 1e-3

@@ -86,7 +86,7 @@ def knn(query: torch.Tensor, ref: torch.Tensor, k: int) -> tuple[torch.Tensor, t
     Returns:
         dist (B, M, k) ascending, idx (B, M, k) into ref.
     """
-    d = torch.cdist(query.detach(), ref.detach())
+    d = torch.cdist(query.detach(), ref.detach(), compute_mode="donot_use_mm_for_euclid_dist")
     dist, idx = d.topk(k, dim=2, largest=False, sorted=True)
     return dist, idx
 

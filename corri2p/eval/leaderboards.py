@@ -1,0 +1,295 @@
+"""Leaderboards: the paper's tables (CSV + Markdown) and figures (PNG) from scored methods.
+
+Every table row states its protocol (dataset, perturbation, points, image size, profile) and
+the paper's number beside ours where the paper reports one.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ..methods.spec import MethodSpec
+from .score import Scores
+
+__all__ = ["MethodResult", "write_leaderboards", "TABLES"]
+
+TABLES = {
+    "table1_registration": "Table I: registration accuracy",
+    "table2_sampling": "Table II: sampling strategies (IMG / PC)",
+    "table3_density": "Table III: point density",
+    "table4_efficiency": "Table IV: efficiency",
+    "table5_overlap": "Table V: overlap detection",
+}
+
+
+@dataclass
+class MethodResult:
+    spec: MethodSpec
+    scores: Scores
+    attrs: dict[str, Any] = field(default_factory=dict)  # predictions-file attributes
+    predictions: Path | None = None
+
+
+def _pm(mean: float, std: float) -> str:
+    if not np.isfinite(mean):
+        return "n/a"
+    return f"{mean:.2f} ± {std:.2f}"
+
+
+def _paper_pm(paper: dict[str, Any] | None, key: str) -> str:
+    if not paper or key not in paper:
+        return ""
+    m, s = paper[key]
+    return f"{m:.2f} ± {s:.2f}"
+
+
+def _protocol(r: MethodResult, protocol: dict[str, Any]) -> dict[str, Any]:
+    return {
+        "dataset": protocol["dataset"],
+        "perturbation": protocol["perturbation"],
+        "points": r.attrs.get("num_points", protocol.get("points")),
+        "image": protocol["image"],
+        "profile": protocol["profile"],
+    }
+
+
+def _accuracy_cols(s: Scores) -> dict[str, Any]:
+    p, a = s.summary["paper"], s.summary["all_pairs"]
+    return {
+        "RTE succ. (m)": _pm(p["rte_mean"], p["rte_std"]),
+        "RRE succ. (deg)": _pm(p["rre_mean"], p["rre_std"]),
+        "succ. rate (5 m, 10°)": round(p["success_rate"], 3),
+        "RTE all (m)": _pm(a["rte_mean"], a["rte_std"]),
+        "RRE all (deg)": _pm(a["rre_mean"], a["rre_std"]),
+        "acc. (2 m, 5°)": round(a["accuracy"], 3),
+        "RRE geodesic all (deg)": round(s.summary["rre_geodesic_mean"], 2),
+        "pairs": s.summary["n_pairs"],
+    }
+
+
+def _table1(results: Sequence[MethodResult], protocol: dict[str, Any]) -> pd.DataFrame:
+    rows = []
+    for r in results:
+        if "table1" not in r.spec.groups:
+            continue
+        paper = r.spec.paper.get(protocol["paper_key"])
+        rows.append({"method": r.spec.label, **_accuracy_cols(r.scores),
+                     "paper RTE (m)": _paper_pm(paper, "rte"),
+                     "paper RRE (deg)": _paper_pm(paper, "rre"),
+                     **_protocol(r, protocol)})
+    return pd.DataFrame(rows)
+
+
+def _table2(results: Sequence[MethodResult], protocol: dict[str, Any]) -> pd.DataFrame:
+    rows = []
+    for r in results:
+        if "table2" not in r.spec.groups:
+            continue
+        t = r.spec.table.get("table2", {})
+        paper = r.spec.paper.get(protocol["paper_key"], {}).get("table2")
+        rows.append({"IMG": t.get("img"), "PC": t.get("pc"), "method": r.spec.name,
+                     **_accuracy_cols(r.scores),
+                     "paper RTE (m)": _paper_pm(paper, "rte"),
+                     "paper RRE (deg)": _paper_pm(paper, "rre"), **_protocol(r, protocol)})
+    return pd.DataFrame(rows)
+
+
+def _table3(results: Sequence[MethodResult], protocol: dict[str, Any]) -> pd.DataFrame:
+    rows = []
+    for r in results:
+        if "table3" not in r.spec.groups:
+            continue
+        t = r.spec.table.get("table3", {})
+        paper = r.spec.paper.get(protocol["paper_key"], {}).get("table3")
+        rows.append({"# points": t.get("points"), "kNN k": t.get("k"),
+                     "paper # points": t.get("paper_points"), "method": r.spec.name,
+                     **_accuracy_cols(r.scores),
+                     "paper RTE (m)": _paper_pm(paper, "rte"),
+                     "paper RRE (deg)": _paper_pm(paper, "rre"), **_protocol(r, protocol)})
+    df = pd.DataFrame(rows)
+    return df.sort_values("# points") if len(df) else df
+
+
+def _table4(results: Sequence[MethodResult], protocol: dict[str, Any]) -> pd.DataFrame:
+    rows = []
+    for r in results:
+        if "table4" not in r.spec.groups:
+            continue
+        a = r.attrs
+        paper = r.spec.paper.get("kitti", {}).get("table4", {})
+        rows.append({
+            "method": r.spec.label,
+            "network size (MB)": a.get("size_mb"),
+            "parameters (M)": round(a["num_params"] / 1e6, 2) if "num_params" in a else None,
+            "FLOPs (G)": a.get("gflops"),
+            "peak memory (MB)": a.get("peak_memory_mb"),
+            "inference (ms)": round(1e3 * r.scores.summary.get("time_net_s", float("nan")), 2),
+            "pose estimation (s)": round(r.scores.summary.get("time_solver_s", float("nan")), 4),
+            "device": a.get("device", "cpu"),
+            "paper size (MB)": paper.get("size_mb"), "paper FLOPs (G)": paper.get("gflops"),
+            "paper inference (ms)": paper.get("infer_ms"),
+            "paper pose (s)": paper.get("pose_s"),
+            **_protocol(r, protocol),
+        })
+    return pd.DataFrame(rows)
+
+
+def _table5(results: Sequence[MethodResult], protocol: dict[str, Any]) -> pd.DataFrame:
+    rows = []
+    for r in results:
+        if "table5" not in r.spec.groups:
+            continue
+        t = r.spec.table.get("table5", {})
+        for side in ("pc", "img"):
+            label = t.get(side)
+            key = f"overlap_{side}"
+            if label is None or key not in r.scores.summary:
+                continue
+            o = r.scores.summary[key]
+            paper = r.spec.paper.get("kitti", {}).get("table5", {}).get(side)
+            rows.append({"side": side.upper(), "method": label, "from": r.spec.name,
+                         "recall": round(o["recall"], 3), "precision": round(o["precision"], 3),
+                         "F2": round(o["f2"], 3),
+                         "paper recall": paper[0] if paper else None,
+                         "paper precision": paper[1] if paper else None,
+                         "paper F2": paper[2] if paper else None, **_protocol(r, protocol)})
+    df = pd.DataFrame(rows)
+    return df.sort_values(["side", "method"], ascending=[False, True]) if len(df) else df
+
+
+def _write_table(df: pd.DataFrame, out: Path, name: str, note: str = "") -> list[Path]:
+    csv, md = out / f"{name}.csv", out / f"{name}.md"
+    df.to_csv(csv, index=False)
+    body = df.to_markdown(index=False) if len(df) else "_no method of this table was run_"
+    md.write_text(f"# {TABLES.get(name, name)}\n\n{note}{body}\n")
+    return [csv, md]
+
+
+def _fig_registration_recall(results: Sequence[MethodResult], path: Path) -> Path | None:
+    import matplotlib.pyplot as plt
+
+    sel = [r for r in results if "table1" in r.spec.groups]
+    if not sel:
+        return None
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    for r in sel:
+        c = r.scores.curves
+        ax[0].plot(c["reg_rte_thresholds"], c["reg_recall_rte"], label=r.spec.label)
+        ax[1].plot(c["reg_rre_thresholds"], c["reg_recall_rre"], label=r.spec.label)
+    ax[0].set(xlabel="RTE threshold (m)", ylabel="registration recall", ylim=(0, 1.02))
+    ax[1].set(xlabel="RRE threshold (deg)", ylabel="registration recall", ylim=(0, 1.02))
+    for a in ax:
+        a.grid(alpha=0.3)
+        a.legend()
+    fig.suptitle("Fig. 6: registration recall")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _fig_matching_recall(results: Sequence[MethodResult], path: Path) -> Path | None:
+    import matplotlib.pyplot as plt
+
+    from .score import TAU1, TAU1_AT, TAU2, TAU2_AT
+
+    sel = [r for r in results if "fig7" in r.spec.groups and "match_r_pair" in r.scores.curves]
+    if not sel:
+        return None
+    i1 = int(np.argmin(np.abs(TAU1 - TAU1_AT)))
+    i2 = int(np.argmin(np.abs(TAU2 - TAU2_AT)))
+    fig, ax = plt.subplots(1, 3, figsize=(14, 4))
+    for r in sel:
+        c = r.scores.curves
+        ax[0].plot(c["match_tau1"], c["match_r_pair"], label=r.spec.label)
+        ax[1].plot(c["match_tau1"], c["match_r_frag"][:, i2], label=r.spec.label)
+        ax[2].plot(c["match_tau2"], c["match_r_frag"][i1, :], label=r.spec.label)
+    ax[0].set(xlabel="τ1 inlier distance (cells)", ylabel="R_pair")
+    ax[1].set(xlabel="τ1 inlier distance (cells)", ylabel=f"R_frag (τ2 = {TAU2_AT:g})")
+    ax[2].set(xlabel="τ2 inlier ratio", ylabel=f"R_frag (τ1 = {TAU1_AT:g} cell)")
+    for a in ax:
+        a.set_ylim(0, 1.02)
+        a.grid(alpha=0.3)
+        a.legend()
+    fig.suptitle("Fig. 7a: feature-matching recall")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _fig_histograms(results: Sequence[MethodResult], path: Path) -> Path | None:
+    import matplotlib.pyplot as plt
+
+    sel = [r for r in results if "table1" in r.spec.groups]
+    if not sel:
+        return None
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    for r in sel:
+        pp = r.scores.per_pair
+        ok = pp["success_5m_10deg"].to_numpy()
+        w = np.full(ok.sum(), 100.0 / max(len(pp), 1))
+        ax[0].hist(pp["rte_m"][ok], bins=np.linspace(0, 5, 26), weights=w, histtype="step",
+                   label=r.spec.label, linewidth=1.5)
+        ax[1].hist(pp["rre_deg"][ok], bins=np.linspace(0, 10, 26), weights=w, histtype="step",
+                   label=r.spec.label, linewidth=1.5)
+    ax[0].set(xlabel="RTE (m)", ylabel="% of test pairs")
+    ax[1].set(xlabel="RRE (deg)", ylabel="% of test pairs")
+    for a in ax:
+        a.grid(alpha=0.3)
+        a.legend()
+    fig.suptitle("Fig. 8: error histograms (successful pairs, RTE < 5 m and RRE < 10°)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_leaderboards(results: Sequence[MethodResult], out: str | Path,
+                       protocol: dict[str, Any], test_file: Path | None = None,
+                       examples: int = 3) -> list[Path]:
+    """Write every table, figure and per-pair CSV of ``results`` under ``out``.
+
+    Args:
+        protocol: ``dataset``, ``paper_key`` (kitti | nuscenes), ``perturbation``, ``points``,
+            ``image``, ``profile``.
+        test_file: the test pairs, for the example visualisations (Figs. 9-10).
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "per_pair").mkdir(exist_ok=True)
+    written: list[Path] = []
+    note = (f"Protocol: {protocol['dataset']}, perturbation {protocol['perturbation']}, "
+            f"image {protocol['image']}, profile `{protocol['profile']}`. "
+            "`succ.`: mean ± std over pairs with RTE < 5 m and RRE < 10° (paper text); "
+            "`all`: over all pairs, failures included (official code); "
+            "paper columns: the CorrI2P paper's numbers on the real dataset.\n\n")
+    builders = {"table1_registration": _table1, "table2_sampling": _table2,
+                "table3_density": _table3, "table4_efficiency": _table4,
+                "table5_overlap": _table5}
+    for name, build in builders.items():
+        written += _write_table(build(results, protocol), out, name, note)
+    for fig in (_fig_registration_recall(results, out / "fig6_registration_recall.png"),
+                _fig_matching_recall(results, out / "fig7_matching_recall.png"),
+                _fig_histograms(results, out / "fig8_error_histograms.png")):
+        if fig is not None:
+            written.append(fig)
+    if test_file is not None:
+        from .visualize import overlap_examples
+
+        written += overlap_examples(results, test_file, out, examples)
+    for r in results:
+        p = out / "per_pair" / f"{r.spec.name}.csv"
+        r.scores.per_pair.to_csv(p, index=False)
+        written.append(p)
+    summary = {r.spec.name: {"label": r.spec.label, **r.scores.summary} for r in results}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    written.append(out / "summary.json")
+    return written

@@ -1,0 +1,155 @@
+"""The predictions file (``docs/FORMAT.md``, predictions_version 1): what a method predicts for
+each test pair, written by pass one and scored by pass two (``corri2p.eval.score``).
+
+Only ``pair_id`` and ``T_est`` are required, so any outside method can be scored:
+
+================== ================ ========= ===============================================
+field              shape            dtype     meaning
+================== ================ ========= ===============================================
+pair_id            (M,)             str       test pair id (``test.h5``)
+T_est              (M, 4, 4)        float64   estimated T_cam_pc; NaN where no estimate
+valid              (M,)             bool      the solver returned a pose (default: finite)
+time_net_s         (M,)             float64   network time per pair (s)
+time_solver_s      (M,)             float64   pose-solver time per pair (s)
+num_corr           (M,)             int32     correspondences / points given to the solver
+num_inliers        (M,)             int32     solver inliers
+pc_overlap         (M,) vlen        uint8     predicted in-overlap flag of each test point
+img_overlap        (M, h, w)        uint8     predicted overlap cells on the output grid
+corr_point_index   (M,) vlen        int32     point index (into the test pair) of each match
+corr_uv            (M,) vlen        float32   its matched pixel, flattened (u0, v0, u1, ...)
+================== ================ ========= ===============================================
+
+Grid fields (``img_overlap``, ``corr_uv``) use the output grid at stride ``grid_stride`` (file
+attribute): its intrinsics are ``scale_intrinsics(K, 1 / grid_stride)`` of the test image.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = ["PREDICTIONS_VERSION", "PredictionWriter", "Predictions", "read_predictions",
+           "write_predictions"]
+
+PREDICTIONS_VERSION = 1
+SCALARS = {"valid": np.bool_, "time_net_s": np.float64, "time_solver_s": np.float64,
+           "num_corr": np.int32, "num_inliers": np.int32}
+VLEN = {"pc_overlap": np.uint8, "corr_point_index": np.int32, "corr_uv": np.float32}
+
+
+@dataclass
+class Predictions:
+    """A predictions file in memory; optional fields are None when absent."""
+
+    pair_id: list[str]
+    T_est: np.ndarray
+    valid: np.ndarray
+    attrs: dict[str, Any] = field(default_factory=dict)
+    extra: dict[str, Any] = field(default_factory=dict)  # every optional field present
+
+    def index(self) -> dict[str, int]:
+        return {p: i for i, p in enumerate(self.pair_id)}
+
+
+class PredictionWriter:
+    """Append per-pair predictions; the file appears under its name only on :meth:`close`."""
+
+    def __init__(self, path: str | Path, attrs: Mapping[str, Any],
+                 img_overlap_hw: tuple[int, int] | None = None):
+        self.path = Path(path)
+        self.tmp = self.path.with_name(self.path.name + ".partial")
+        self.attrs = dict(attrs)
+        self.rows: list[dict[str, Any]] = []
+        self.img_overlap_hw = img_overlap_hw
+
+    def append(self, row: Mapping[str, Any]) -> None:
+        if "pair_id" not in row or "T_est" not in row:
+            raise KeyError("a prediction needs pair_id and T_est")
+        self.rows.append(dict(row))
+
+    def close(self) -> Path:
+        write_predictions(self.tmp, self.rows, self.attrs)
+        os.replace(self.tmp, self.path)
+        return self.path
+
+
+def write_predictions(path: str | Path, rows: list[Mapping[str, Any]],
+                      attrs: Mapping[str, Any]) -> Path:
+    """Write predictions (a list of per-pair dicts) to ``path`` in one go."""
+    path = Path(path)
+    M = len(rows)
+    with h5py.File(path, "w") as h:
+        h.create_dataset("pair_id", data=np.array([r["pair_id"] for r in rows], dtype=object),
+                         dtype=h5py.string_dtype())
+        T = np.stack([np.asarray(r["T_est"], np.float64) for r in rows]) if M else np.zeros(
+            (0, 4, 4))
+        h.create_dataset("T_est", data=T)
+        for name, dt in SCALARS.items():
+            if M and all(name in r for r in rows):
+                h.create_dataset(name, data=np.array([r[name] for r in rows], dtype=dt))
+        for name, dt in VLEN.items():
+            if M and all(name in r for r in rows):
+                ds = h.create_dataset(name, (M,), dtype=h5py.vlen_dtype(dt))
+                for i, r in enumerate(rows):
+                    ds[i] = np.asarray(r[name], dtype=dt).reshape(-1)
+        if M and all("img_overlap" in r for r in rows):
+            h.create_dataset("img_overlap", data=np.stack(
+                [np.asarray(r["img_overlap"], np.uint8) for r in rows]), compression="gzip")
+        h.attrs["predictions_version"] = PREDICTIONS_VERSION
+        for k, v in attrs.items():
+            h.attrs[k] = json.dumps(v, sort_keys=True, default=str) if isinstance(
+                v, (dict, list, tuple)) else v
+    return path
+
+
+def read_predictions(path: str | Path) -> Predictions:
+    """Read and validate a predictions file; errors name the file and the problem."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "no such predictions file")
+    try:
+        h = h5py.File(path, "r")
+    except OSError:
+        raise InputError(path, "not an HDF5 file") from None
+    with h:
+        for name in ("pair_id", "T_est"):
+            if name not in h:
+                raise InputError(path, f"not a predictions file: no {name!r} dataset")
+        version = int(h.attrs.get("predictions_version", PREDICTIONS_VERSION))
+        if version != PREDICTIONS_VERSION:
+            raise InputError(path, f"predictions_version {version}; this corri2p reads "
+                                   f"{PREDICTIONS_VERSION}")
+        ids = [s.decode() if isinstance(s, bytes) else str(s) for s in h["pair_id"][:]]
+        T = np.asarray(h["T_est"][:], dtype=np.float64)
+        if T.shape != (len(ids), 4, 4):
+            raise InputError(path, f"T_est has shape {T.shape}, expected ({len(ids)}, 4, 4)")
+        if len(set(ids)) != len(ids):
+            raise InputError(path, "duplicate pair ids")
+        finite = np.isfinite(T).all(axis=(1, 2))
+        valid = (np.asarray(h["valid"][:], bool) & finite) if "valid" in h else finite
+        extra: dict[str, Any] = {}
+        for name in list(SCALARS) + ["img_overlap"]:
+            if name in h and name != "valid":
+                extra[name] = h[name][:]
+        for name in VLEN:
+            if name in h:
+                extra[name] = [np.asarray(x) for x in h[name][:]]
+        attrs = {}
+        for k, v in h.attrs.items():
+            v = v.decode() if isinstance(v, bytes) else v
+            if isinstance(v, str) and v[:1] in "[{":
+                try:
+                    v = json.loads(v)
+                except json.JSONDecodeError:
+                    pass
+            attrs[k] = v.item() if isinstance(v, np.generic) else v
+    return Predictions(ids, T, valid, attrs, extra)

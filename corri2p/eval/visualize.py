@@ -1,0 +1,114 @@
+"""Example visualisations of test pairs (paper Figs. 9-10): predicted overlap on image and
+points, and 2D-3D correspondences coloured by correctness."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ..data.pairs import PairFile
+from ..geometry import in_image_mask, project, scale_intrinsics, transform_points
+from .predictions import read_predictions
+
+__all__ = ["overlap_examples"]
+
+
+def _pick(n_pairs: int, k: int) -> list[int]:
+    return sorted({int(i) for i in np.linspace(0, n_pairs - 1, k)}) if n_pairs else []
+
+
+def overlap_examples(results: Sequence, test_file: Path, out: Path, k: int = 3) -> list[Path]:
+    """Write ``fig9_overlap_examples.png`` and ``fig10_correspondences.png`` for up to ``k``
+    test pairs, using the methods whose predictions hold the overlap / correspondence fields."""
+    import matplotlib.pyplot as plt
+
+    preds = {}
+    for r in results:
+        if r.predictions is not None and Path(r.predictions).exists():
+            preds[r.spec.name] = (r.spec.label, read_predictions(r.predictions))
+    overlap = [(n, lab, p) for n, (lab, p) in preds.items()
+               if "img_overlap" in p.extra or "pc_overlap" in p.extra][:3]
+    corr = [(n, lab, p) for n, (lab, p) in preds.items() if "corr_uv" in p.extra][:3]
+    written: list[Path] = []
+    with PairFile(test_file) as f:
+        idx = _pick(len(f), k)
+        pairs = [f[i] for i in idx]
+    if not pairs:
+        return written
+
+    if overlap:
+        cols = 1 + len(overlap)
+        fig, axes = plt.subplots(len(pairs), cols, figsize=(4.2 * cols, 1.6 * len(pairs) + 0.6),
+                                 squeeze=False)
+        for row, pair in enumerate(pairs):
+            H, W = pair["image"].shape[:2]
+            X = transform_points(pair["T_cam_pc"], pair["points"].astype(np.float64))
+            uv, z = project(pair["K"], X)
+            gt_in = in_image_mask(uv, z, W, H)
+            ax = axes[row, 0]
+            ax.imshow(pair["image"])
+            ax.scatter(uv[gt_in, 0], uv[gt_in, 1], s=0.3, c=z[gt_in], cmap="turbo")
+            ax.set_title("ground truth: in-image points" if row == 0 else "", fontsize=8)
+            for c, (_, label, p) in enumerate(overlap, start=1):
+                ax = axes[row, c]
+                ax.imshow(pair["image"])
+                j = p.index().get(pair["pair_id"])
+                if j is not None and "img_overlap" in p.extra:
+                    cells = p.extra["img_overlap"][j].astype(float)
+                    ax.imshow(cells, cmap="Greens", alpha=0.45, extent=(-0.5, W - 0.5, H - 0.5,
+                                                                        -0.5), vmin=0, vmax=1)
+                if j is not None and "pc_overlap" in p.extra:
+                    pr = p.extra["pc_overlap"][j].astype(bool)
+                    colours = np.where(pr[gt_in], "lime", "red")
+                    ax.scatter(uv[gt_in, 0], uv[gt_in, 1], s=0.3, c=colours)
+                ax.set_xlim(-0.5, W - 0.5)
+                ax.set_ylim(H - 0.5, -0.5)
+                if row == 0:
+                    ax.set_title(f"{label}: predicted overlap cells (green); in-image points "
+                                 "found (lime) / missed (red)", fontsize=7)
+        for a in axes.ravel():
+            a.axis("off")
+        fig.suptitle("Fig. 9: overlap detection on test pairs")
+        fig.tight_layout()
+        path = out / "fig9_overlap_examples.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+
+    if corr:
+        cols = len(corr)
+        fig, axes = plt.subplots(len(pairs), cols, figsize=(4.2 * cols, 1.6 * len(pairs) + 0.6),
+                                 squeeze=False)
+        for row, pair in enumerate(pairs):
+            H, W = pair["image"].shape[:2]
+            for c, (_, label, p) in enumerate(corr):
+                ax = axes[row, c]
+                ax.imshow(pair["image"])
+                j = p.index().get(pair["pair_id"])
+                if j is not None:
+                    stride = int(p.attrs.get("grid_stride", 4))
+                    K_grid = scale_intrinsics(pair["K"], 1.0 / stride)
+                    pi = p.extra["corr_point_index"][j].astype(int)
+                    uv_m = p.extra["corr_uv"][j].reshape(-1, 2)
+                    X = transform_points(pair["T_cam_pc"], pair["points"][pi].astype(np.float64))
+                    uv_gt, zz = project(K_grid, X)
+                    ok = (zz > 0) & (np.linalg.norm(uv_m - uv_gt, axis=1) < 1.0)
+                    # back to image pixels: u = stride (u_grid + 0.5) - 0.5
+                    px = stride * (uv_m + 0.5) - 0.5
+                    ax.scatter(px[:, 0], px[:, 1], s=0.6, c=np.where(ok, "lime", "red"))
+                    if row == 0:
+                        ax.set_title(f"{label}: matches (lime < 1 cell, red wrong); "
+                                     f"{ok.mean() if len(ok) else 0:.0%} correct", fontsize=7)
+                ax.set_xlim(-0.5, W - 0.5)
+                ax.set_ylim(H - 0.5, -0.5)
+        for a in axes.ravel():
+            a.axis("off")
+        fig.suptitle("Fig. 10: 2D-3D correspondences on test pairs")
+        fig.tight_layout()
+        path = out / "fig10_correspondences.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+    return written

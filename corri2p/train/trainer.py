@@ -1,0 +1,263 @@
+"""The trainer: ``train(conf) -> run folder``.
+
+Adam with a step schedule ``lr_e = max(lr gamma^floor(e / step), lr_min)``; colour jitter;
+one checkpoint per epoch (``checkpoint.pt``: model, optimizer, scheduler, RNG states, history),
+written atomically; ``resume`` continues a killed run from its last checkpoint and reaches the
+same weights as an uninterrupted run (all randomness of an epoch derives from
+``(seed, rank, epoch)``). Under ``torchrun`` it trains with DistributedDataParallel and a
+DistributedSampler; BatchNorm buffers are broadcast from rank 0 after every epoch, so every
+rank ends with identical weights.
+
+Run folder: ``conf.yaml``, ``checkpoint.pt``, ``model.pt`` (final weights and model conf),
+``log.jsonl`` (one line per epoch), ``rank<r>.json`` (weight digests of each rank).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.distributed as dist
+from omegaconf import DictConfig, OmegaConf
+from torch.utils.data import DataLoader, DistributedSampler, Subset
+from tqdm import tqdm
+
+from ..conf import conf_hash, conf_to_dict, save_conf
+from ..errors import Corri2pError
+from ..geometry import pair_seed
+from ..losses import corri2p_loss
+from ..models import build_model
+from ..settings import outputs_dir
+from .augment import color_jitter
+from .checkpoint import atomic_save, rng_state, set_rng_state, state_digest
+from .dist import cleanup_distributed, pick_device, setup_distributed
+from .validate import validate
+
+__all__ = ["train", "register_method", "METHODS", "run_folder", "load_trained", "lr_factor"]
+
+# method -> {"loss": fn(out, batch, loss_conf, generator) -> (loss, parts), "validate": fn}
+METHODS: dict[str, dict[str, Callable]] = {
+    "corri2p": {"loss": corri2p_loss, "validate": validate},
+}
+
+# keys that do not change what is trained (left out of the run hash and the resume check)
+_RUN_KEYS = ("out", "resume", "progress", "stop_after_epochs", "num_workers", "threads", "data")
+
+
+def register_method(name: str, loss: Callable, validate_fn: Callable = validate) -> None:
+    """Register a trainable method: its loss (and validation) for the model ``name``."""
+    METHODS[name] = {"loss": loss, "validate": validate_fn}
+
+
+def _identity(conf: DictConfig) -> dict:
+    d = conf_to_dict(conf)
+    for k in _RUN_KEYS:
+        d.pop(k, None)
+    return d
+
+
+def run_folder(conf: DictConfig) -> Path:
+    """``conf.out``, or ``outputs/train/<method>-<profile>-<hash of the training identity>``."""
+    if conf.out:
+        return Path(conf.out)
+    return outputs_dir() / "train" / f"{conf.method}-{conf.profile}-{conf_hash(_identity(conf))}"
+
+
+def lr_factor(epoch: int, gamma: float, step: int, lr: float, lr_min: float) -> float:
+    """``max(gamma^floor(epoch / step), lr_min / lr)``."""
+    return max(gamma ** (epoch // max(step, 1)), lr_min / lr)
+
+
+def _to_device(batch: dict, device: torch.device) -> dict:
+    return {k: v.to(device, non_blocking=True) if torch.is_tensor(v) else v
+            for k, v in batch.items()}
+
+
+def _datasets(conf: DictConfig):
+    from ..data.pairs import PairDataset
+
+    if not conf.data:
+        raise Corri2pError("no training data: pass --data (a folder with train.h5 / test.h5)")
+    data = Path(conf.data)
+    hw = tuple(conf.model.image_hw)
+    n = conf.num_points or None
+    train_ds = PairDataset(data / conf.train_file, train=True, crop_hw=hw, num_points=n,
+                           redraw_transform=conf.redraw_transform, seed=conf.seed)
+    test_path = data / conf.test_file
+    test_ds = None
+    if conf.val.every_epochs and test_path.is_file():
+        test_ds = PairDataset(test_path, train=False, crop_hw=hw, num_points=n, seed=conf.seed)
+    return train_ds, test_ds
+
+
+def load_trained(run_dir: str | Path, map_location: str = "cpu") -> torch.nn.Module:
+    """The trained model of a run folder (``model.pt``, else the last checkpoint), in eval mode."""
+    run_dir = Path(run_dir)
+    path = run_dir / "model.pt"
+    if not path.is_file():
+        path = run_dir / "checkpoint.pt"
+    if not path.is_file():
+        raise Corri2pError(f"{run_dir}: no model.pt or checkpoint.pt")
+    ckpt = torch.load(path, map_location=map_location, weights_only=False)
+    model = build_model(OmegaConf.create(ckpt["model_conf"]))
+    model.load_state_dict(ckpt["model"])
+    return model.eval()
+
+
+def train(conf: DictConfig) -> Path:
+    """Train ``conf.method`` and return its run folder (see module doc)."""
+    if conf.method not in METHODS:
+        raise Corri2pError(f"no trainer for method {conf.method!r}; known: {sorted(METHODS)}")
+    if conf.threads:
+        torch.set_num_threads(int(conf.threads))
+    local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+    device = pick_device(conf.device, local_rank)
+    info = setup_distributed(device)
+    try:
+        return _train(conf, device, info)
+    finally:
+        cleanup_distributed()
+
+
+def _train(conf: DictConfig, device: torch.device, info) -> Path:
+    loss_fn = METHODS[conf.method]["loss"]
+    validate_fn = METHODS[conf.method]["validate"]
+    run_dir = run_folder(conf)
+    ckpt_path = run_dir / "checkpoint.pt"
+    ident = conf_hash(_identity(conf))
+
+    ckpt = None
+    if ckpt_path.is_file():
+        if not conf.resume:
+            raise Corri2pError(f"{run_dir} already holds a run; pass --resume to continue it or "
+                               "--out to start another")
+        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        if ckpt["identity"] != ident:
+            raise Corri2pError(f"{run_dir}: the checkpoint was trained with another config "
+                               f"(hash {ckpt['identity']} != {ident}); use another --out")
+    if info.main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        save_conf(conf, run_dir / "conf.yaml")
+
+    torch.manual_seed(conf.seed)
+    model = build_model(conf.model).to(device)
+    opt = torch.optim.Adam(model.parameters(), lr=conf.lr)
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda e: lr_factor(e, conf.lr_gamma, conf.lr_step_epochs, conf.lr, conf.lr_min))
+    start_epoch, history = 0, []
+    if ckpt is not None:
+        model.load_state_dict(ckpt["model"])
+        opt.load_state_dict(ckpt["optimizer"])
+        sched.load_state_dict(ckpt["scheduler"])
+        set_rng_state(ckpt["rng"][info.rank] if info.rank < len(ckpt["rng"]) else ckpt["rng"][0])
+        start_epoch, history = int(ckpt["epoch"]) + 1, list(ckpt["history"])
+    net: torch.nn.Module = model
+    if info.distributed:
+        net = torch.nn.parallel.DistributedDataParallel(
+            model, device_ids=[device.index] if device.type == "cuda" else None)
+
+    train_ds, test_ds = _datasets(conf)
+    sampler = DistributedSampler(train_ds, num_replicas=info.world_size, rank=info.rank,
+                                 shuffle=True, seed=conf.seed, drop_last=True)
+    loader = DataLoader(train_ds, batch_size=conf.batch_size, sampler=sampler,
+                        num_workers=conf.num_workers, drop_last=True,
+                        pin_memory=device.type == "cuda")
+    steps = len(loader) if not conf.max_steps_per_epoch else min(len(loader),
+                                                                 conf.max_steps_per_epoch)
+    if steps == 0:
+        raise Corri2pError(f"{len(train_ds)} training pairs give no batch of "
+                           f"{conf.batch_size} x {info.world_size} processes")
+    test_loader = None
+    if test_ds is not None and info.main:
+        sub = test_ds if not conf.val.max_pairs else Subset(
+            test_ds, range(min(conf.val.max_pairs, len(test_ds))))
+        test_loader = DataLoader(sub, batch_size=conf.val.batch_size, shuffle=False,
+                                 num_workers=conf.num_workers)
+
+    j = conf.jitter
+    ran = 0
+    for epoch in range(start_epoch, conf.epochs):
+        train_ds.set_epoch(epoch)
+        sampler.set_epoch(epoch)
+        gen = torch.Generator().manual_seed(
+            pair_seed(conf.seed, f"rank{info.rank}", f"epoch{epoch}") % (2**63))
+        net.train()
+        sums = torch.zeros(3, dtype=torch.float64)
+        seen, t0 = 0, time.perf_counter()
+        bar = tqdm(total=steps, desc=f"{conf.method} epoch {epoch + 1}/{conf.epochs}",
+                   disable=not (info.main and conf.progress), dynamic_ncols=True, leave=False)
+        for step, batch in enumerate(loader):
+            if step >= steps:
+                break
+            batch = _to_device(batch, device)
+            if j.enabled:
+                batch["image"] = color_jitter(batch["image"], gen, j.brightness, j.contrast,
+                                              j.saturation, j.hue)
+            out = net(batch, generator=gen)
+            loss, parts = loss_fn(out, batch, conf.loss, gen)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sums += torch.tensor([loss.item(), float(parts["desc"]), float(parts["det"])],
+                                 dtype=torch.float64)
+            seen += batch["image"].shape[0] * info.world_size
+            rate = seen / max(time.perf_counter() - t0, 1e-9)
+            bar.set_postfix(loss=f"{loss.item():.4f}", sps=f"{rate:.1f}")
+            bar.update(1)
+        bar.close()
+        sched.step()
+        elapsed = time.perf_counter() - t0
+        if info.distributed:
+            dist.all_reduce(sums)
+            sums /= info.world_size
+            for b in model.buffers():  # BatchNorm running stats: rank 0's everywhere
+                dist.broadcast(b, 0)
+        rec: dict[str, Any] = {
+            "epoch": epoch + 1,
+            "lr": conf.lr * lr_factor(epoch, conf.lr_gamma, conf.lr_step_epochs, conf.lr,
+                                      conf.lr_min),
+            "loss": sums[0].item() / steps, "desc": sums[1].item() / steps,
+            "det": sums[2].item() / steps, "samples_per_s": seen / max(elapsed, 1e-9),
+            "epoch_s": elapsed,
+        }
+        last = epoch + 1 == conf.epochs
+        if test_loader is not None and conf.val.every_epochs and (
+                (epoch + 1) % conf.val.every_epochs == 0 or last):
+            rec.update(validate_fn(model, test_loader, device, conf.val.score_threshold,
+                                   conf.val.solver, 0, conf.seed, conf.loss.cell_convention))
+        history.append(rec)
+        rngs = [rng_state()]
+        if info.distributed:
+            rngs = [None] * info.world_size
+            dist.all_gather_object(rngs, rng_state())
+        if info.main:
+            atomic_save({"epoch": epoch, "model": model.state_dict(),
+                         "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
+                         "rng": rngs, "history": history, "identity": ident,
+                         "conf": conf_to_dict(conf), "model_conf": conf_to_dict(conf.model)},
+                        ckpt_path)
+            with open(run_dir / "log.jsonl", "a") as f:
+                f.write(json.dumps(rec) + "\n")
+            msg = " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                           for k, v in rec.items())
+            tqdm.write(f"[{conf.method}] {msg}")
+        if info.distributed:
+            dist.barrier()
+        ran += 1
+        if conf.stop_after_epochs and ran >= conf.stop_after_epochs and not last:
+            break  # as if killed after this checkpoint
+    else:
+        if info.main:
+            atomic_save({"model": model.state_dict(), "model_conf": conf_to_dict(conf.model),
+                         "history": history, "identity": ident}, run_dir / "model.pt")
+    digest = {"rank": info.rank, "params": state_digest(model, params_only=True),
+              "state": state_digest(model)}
+    if info.distributed:
+        dist.barrier()
+    (run_dir / f"rank{info.rank}.json").write_text(json.dumps(digest))
+    return run_dir

@@ -1,0 +1,122 @@
+"""Pass two on hand-written predictions files: perfect, perturbed, missing, malformed."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from factories import ATTRS, N, make_pair
+
+from corri2p.data.pairs import PairFile, write_pairs
+from corri2p.errors import InputError
+from corri2p.eval.predictions import read_predictions, write_predictions
+from corri2p.eval.score import score_file
+from corri2p.geometry import (
+    ground_plane_transform,
+    in_image_mask,
+    project,
+    scale_intrinsics,
+    transform_points,
+)
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture()
+def test_file(tmp_path):
+    return write_pairs(tmp_path / "test.h5", [make_pair(i) for i in range(6)], ATTRS)
+
+
+def _gt(test_file):
+    with PairFile(test_file) as f:
+        return f.pair_ids, f.field("T_cam_pc")[:]
+
+
+def test_perfect_predictions(test_file, tmp_path):
+    ids, T = _gt(test_file)
+    path = write_predictions(tmp_path / "p.h5", [{"pair_id": i, "T_est": t} for i, t in
+                                                 zip(ids, T)], {"method": "oracle"})
+    s = score_file(path, test_file)
+    assert s.summary["paper"]["success_rate"] == 1.0
+    assert s.summary["all_pairs"]["accuracy"] == 1.0
+    assert s.summary["paper"]["rte_mean"] == pytest.approx(0, abs=1e-9)
+    assert s.summary["all_pairs"]["rre_mean"] == pytest.approx(0, abs=1e-6)
+    assert s.summary["n_missing"] == 0
+    assert np.all(s.curves["reg_recall_rte"][1:] == 1.0)
+
+
+def test_missing_and_failed_pairs_count_as_failures(test_file, tmp_path):
+    ids, T = _gt(test_file)
+    rows = [{"pair_id": i, "T_est": t} for i, t in zip(ids, T)][:4]  # two pairs missing
+    rows[0]["T_est"] = np.full((4, 4), np.nan)  # one failed
+    rows[1]["T_est"] = T[1] @ ground_plane_transform(0.0, 3.0, 0.0)  # 3 m off
+    s = score_file(write_predictions(tmp_path / "p.h5", rows, {}), test_file)
+    assert s.summary["n_pairs"] == 6 and s.summary["n_predicted"] == 4
+    assert s.summary["n_missing"] == 3
+    assert s.summary["paper"]["success_rate"] == pytest.approx(3 / 6)
+    assert s.summary["all_pairs"]["accuracy"] == pytest.approx(2 / 6)
+    pp = s.per_pair.set_index("pair_id")
+    assert pp.loc[ids[1], "rte_m"] == pytest.approx(3.0)
+    assert not pp.loc[ids[5], "predicted"] and not pp.loc[ids[5], "valid"]
+
+
+def test_overlap_and_matching_fields(test_file, tmp_path):
+    ids, T = _gt(test_file)
+    rows = []
+    with PairFile(test_file) as f:
+        H, W = f.field("image").shape[1:3]
+        for i in range(len(f)):
+            p = f[i]
+            X = transform_points(p["T_cam_pc"], p["points"].astype(float))
+            uv, z = project(p["K"], X)
+            inside = in_image_mask(uv, z, W, H)
+            K_grid = scale_intrinsics(p["K"], 1 / 4)
+            uvg, _ = project(K_grid, X)
+            idx = np.flatnonzero(inside)
+            img = np.zeros((H // 4, W // 4), np.uint8)
+            ij = np.floor(uvg[idx] + 0.5).astype(int)
+            img[np.clip(ij[:, 1], 0, H // 4 - 1), np.clip(ij[:, 0], 0, W // 4 - 1)] = 1
+            rows.append({"pair_id": ids[i], "T_est": T[i], "pc_overlap": inside.astype(np.uint8),
+                         "img_overlap": img, "corr_point_index": idx,
+                         "corr_uv": uvg[idx].astype(np.float32)})
+    s = score_file(write_predictions(tmp_path / "p.h5", rows, {"grid_stride": 4}), test_file)
+    assert s.summary["overlap_pc"]["recall"] == pytest.approx(1.0)
+    assert s.summary["overlap_pc"]["precision"] == pytest.approx(1.0)
+    assert s.summary["overlap_img"]["f2"] == pytest.approx(1.0)
+    assert s.summary["matching"]["r_pair_at_tau1"] == pytest.approx(1.0)
+    # flipping the point overlap gives zero recall
+    for r in rows:
+        r["pc_overlap"] = 1 - r["pc_overlap"]
+    s = score_file(write_predictions(tmp_path / "q.h5", rows, {"grid_stride": 4}), test_file)
+    assert s.summary["overlap_pc"]["recall"] == 0.0
+    assert N == len(rows[0]["pc_overlap"])
+
+
+def test_bad_predictions_files(test_file, tmp_path):
+    bogus = tmp_path / "b.h5"
+    bogus.write_text("nope")
+    with pytest.raises(InputError, match="not an HDF5 file"):
+        read_predictions(bogus)
+    other = write_predictions(tmp_path / "o.h5", [{"pair_id": "elsewhere/1",
+                                                    "T_est": np.eye(4)}], {})
+    with pytest.raises(InputError, match="not test pairs"):
+        score_file(other, test_file)
+
+
+def test_evaluate_cli(test_file, tmp_path):
+    ids, T = _gt(test_file)
+    path = write_predictions(tmp_path / "p.h5", [{"pair_id": i, "T_est": t} for i, t in
+                                                 zip(ids, T)], {})
+    proc = subprocess.run([sys.executable, str(REPO / "benchmark" / "evaluate.py"),
+                           "--predictions", str(path), "--data", str(test_file.parent)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert "accuracy (RTE<2 m, RRE<5 deg) 100.0%" in proc.stdout
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["all_pairs"]["accuracy"] == 1.0
+    proc = subprocess.run([sys.executable, str(REPO / "benchmark" / "evaluate.py"),
+                           "--predictions", str(tmp_path / "none.h5"), "--data",
+                           str(test_file.parent)], capture_output=True, text=True)
+    assert proc.returncode == 2 and "no such predictions file" in proc.stderr
