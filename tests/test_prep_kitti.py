@@ -1,4 +1,4 @@
-"""KITTI prep on generated synthetic KITTI data (fixture ``synth_kitti_root``, tests/conftest.py)."""
+"""KITTI prep on generated synthetic KITTI data (fixture ``synth_kitti_root``, conftest.py)."""
 
 import json
 import os
@@ -15,7 +15,13 @@ import pytest
 from corri2p.data import kitti
 from corri2p.data.pairs import PairFile
 from corri2p.errors import Corri2pError, InputError
-from corri2p.geometry import in_image_mask, project, se3_inverse, transform_points
+from corri2p.geometry import (
+    ground_plane_transform,
+    in_image_mask,
+    project,
+    se3_inverse,
+    transform_points,
+)
 
 REPO = Path(__file__).resolve().parent.parent
 PRESET = "kitti-cpu"
@@ -79,25 +85,51 @@ def test_points_land_on_their_object_pixels(prepared, synth_kitti_root):
     """Project each pair's points with K and T_cam_pc; they must hit pixels of the same object
     in the generator's object-id render of that camera (both cameras)."""
     from corri2p.synth import render_object_ids
+    from corri2p.synth.truth import kitti_visible
 
     checked = {"image_2": 0, "image_3": 0}
+    control = None
     with PairFile(prepared / "test.h5") as f:
         for i in range(len(f)):
             p = f[i]
             src = json.loads(p["source"])
-            ids_img, ids_pts = render_object_ids(synth_kitti_root, src["sequence"], src["frame"],
-                                                 src["camera"], p["K"], p["image"].shape[:2],
-                                                 transform_points(p["T_cam_pc"],
-                                                                  p["points"].astype(float)))
             X = transform_points(p["T_cam_pc"], p["points"].astype(float))
+            ids_img, ids_pts = render_object_ids(synth_kitti_root, src["sequence"], src["frame"],
+                                                 src["camera"], p["K"], p["image"].shape[:2], X)
             uv, z = project(p["K"], X)
             inside = in_image_mask(uv, z, p["image"].shape[1], p["image"].shape[0])
+            inside &= kitti_visible(synth_kitti_root, src["sequence"], src["frame"],
+                                    src["camera"], X)
             px = np.round(uv[inside]).astype(int)
-            hit = ids_img[px[:, 1], px[:, 0]] == ids_pts[inside]
             assert inside.sum() > 100
-            assert hit.mean() > 0.9, (p["pair_id"], hit.mean())
+            # exact pixel, and (at object edges, where rounding decides) a 3x3 neighbourhood
+            exact = ids_img[px[:, 1], px[:, 0]] == ids_pts[inside]
+            padded = np.pad(ids_img, 1, mode="edge")
+            near = np.zeros_like(exact)
+            for dy in (0, 1, 2):
+                for dx in (0, 1, 2):
+                    near |= padded[px[:, 1] + dy, px[:, 0] + dx] == ids_pts[inside]
+            assert exact.mean() > 0.9, (p["pair_id"], exact.mean())
+            assert near.mean() > 0.98, (p["pair_id"], near.mean())
+            # control below: a transform off by 0.2 rad and 1.5 m must visibly misplace them
+            if control is None:
+                control = (p, X, ids_img)
             checked[src["camera"]] += 1
+    p0, X0, ids0 = control
+    T_wrong = p0["T_cam_pc"] @ np.linalg.inv(ground_plane_transform(0.2, 1.5, 0.0))
+    Xw = transform_points(T_wrong, p0["points"].astype(float))
+    uvw, zw = project(p0["K"], Xw)
+    inw = in_image_mask(uvw, zw, p0["image"].shape[1], p0["image"].shape[0])
+    pxw = np.round(uvw[inw]).astype(int)
+    ids_w = render_object_ids(synth_kitti_root, *_frame(p0), p0["K"], p0["image"].shape[:2],
+                              X0)[1]
+    assert (ids0[pxw[:, 1], pxw[:, 0]] == ids_w[inw]).mean() < 0.8
     assert checked["image_2"] > 0 and checked["image_3"] > 0
+
+
+def _frame(p):
+    src = json.loads(p["source"])
+    return src["sequence"], src["frame"], src["camera"]
 
 
 def test_same_output_with_one_and_two_workers(prepared, synth_kitti_root, tmp_path):
@@ -154,12 +186,19 @@ def test_kill_and_resume_gives_the_same_datasets(prepared, synth_kitti_root, tmp
 
 
 def _corrupt_copy(src: Path, dst: Path) -> dict[str, str]:
-    """Copy the raw data and break one input per kind; return {file: expected problem}."""
+    """Copy the raw data, grow its first sequence to 9 frames (copies of its frames) and a
+    second sequence 01 from it, then break one input per kind; return {file: expected problem}."""
     shutil.copytree(src, dst)
     seqs = sorted(p.name for p in (dst / "sequences").iterdir())
     seq = dst / "sequences" / seqs[0]
     frames = sorted(p.stem for p in (seq / "velodyne").glob("*.bin"))
-    assert len(frames) >= 5, "fixture needs 5 frames in its first sequence"
+    for k in range(len(frames), 9):
+        for sub, ext in (("velodyne", "bin"), ("image_2", "png"), ("image_3", "png")):
+            shutil.copy(seq / sub / f"{frames[k % len(frames)]}.{ext}",
+                        seq / sub / f"{k:06d}.{ext}")
+    frames = sorted(p.stem for p in (seq / "velodyne").glob("*.bin"))
+    if "01" not in seqs:
+        shutil.copytree(seq, dst / "sequences" / "01")
     bad = {}
     f = seq / "velodyne" / f"{frames[0]}.bin"
     f.write_bytes(f.read_bytes()[:-6])
@@ -180,13 +219,12 @@ def _corrupt_copy(src: Path, dst: Path) -> dict[str, str]:
     scan[:, 0] = -np.abs(scan[:, 0]) - 5.0  # everything behind the cameras
     scan.tofile(f)
     bad[str(f)] = "no points in front of the camera"
-    (seq / "image_3" / f"{frames[5]}.png").unlink() if len(frames) > 5 else None
-    if len(frames) > 5:
-        bad[str(seq / "image_3" / f"{frames[5]}.png")] = "missing image"
-    if len(seqs) > 1:
-        calib = dst / "sequences" / seqs[1] / "calib.txt"
-        calib.write_text(calib.read_text().replace("Tr:", "Tr: 1.0 oops"))
-        bad[str(calib)] = "not a list of numbers"
+    f = seq / "image_3" / f"{frames[5]}.png"
+    f.unlink()
+    bad[str(f)] = "missing image"
+    calib = dst / "sequences" / "01" / "calib.txt"
+    calib.write_text(calib.read_text().replace("Tr:", "Tr: 1.0 oops"))
+    bad[str(calib)] = "not a list of numbers"
     return bad
 
 
@@ -205,12 +243,11 @@ def test_bad_inputs_are_reported_and_the_rest_is_written(synth_kitti_root, tmp_p
         assert problem in reported[path]
         assert any(path in line and problem in line for line in proc.stderr.splitlines())
     n_bad_frames = len(manifest["skipped"])
-    calib_frames = 0
-    if any(p.endswith("calib.txt") for p in bad):
-        calib_frames = sum(1 for s in manifest["skipped"] if s["file"].endswith("calib.txt"))
+    calib_frames = sum(1 for s in manifest["skipped"] if s["file"].endswith("calib.txt"))
+    assert calib_frames == 9  # every frame of sequence 01
+    assert n_bad_frames == 6 + 9
     assert manifest["counts"]["train"] + manifest["counts"]["test"] == 2 * (
-        manifest["num_frames"] - n_bad_frames)
-    assert calib_frames >= 1
+        manifest["num_frames"] - n_bad_frames) > 0
     # --allow-skips accepts the same result with exit status 0
     proc = run_cli("--root", raw, "--out", out, "--preset", PRESET, "--workers", "0", *FAST,
                    "--allow-skips", check=False)
@@ -233,13 +270,18 @@ def test_not_a_kitti_root(tmp_path):
 
 
 def test_calib_matches_pykitti(synth_kitti_root):
+    """Our T_cami_velo = T_i Tr reproduces P_i exactly (K [I | t_i] = P_i); pykitti keeps only
+    t_x = P[0, 3] / fx of T_i, so it agrees with us to a few millimetres and in rotation."""
     import pykitti
 
     seq = sorted(p.name for p in (Path(synth_kitti_root) / "sequences").iterdir())[0]
     calib = kitti.read_calib(Path(synth_kitti_root) / "sequences" / seq / "calib.txt")
     ds = pykitti.odometry(str(synth_kitti_root), seq)
-    for cam, key, ref in (("image_2", "P2", ds.calib.T_cam2_velo),
-                          ("image_3", "P3", ds.calib.T_cam3_velo)):
+    for key, ref, K_ref in (("P2", ds.calib.T_cam2_velo, ds.calib.K_cam2),
+                            ("P3", ds.calib.T_cam3_velo, ds.calib.K_cam3)):
         K, T_i = kitti.camera_from_projection(calib[key])
-        np.testing.assert_allclose(T_i @ np.vstack([calib["Tr"], [0, 0, 0, 1]]), ref, atol=1e-9)
-        np.testing.assert_allclose(K, ds.calib.K_cam2 if key == "P2" else ds.calib.K_cam3)
+        np.testing.assert_allclose(K @ T_i[:3], calib[key], atol=1e-9)
+        T = T_i @ np.vstack([calib["Tr"], [0, 0, 0, 1]])
+        np.testing.assert_allclose(T[:3, :3], ref[:3, :3], atol=1e-12)
+        np.testing.assert_allclose(T[:3, 3], ref[:3, 3], atol=0.01)
+        np.testing.assert_allclose(K, K_ref)

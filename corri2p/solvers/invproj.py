@@ -123,7 +123,7 @@ class InverseProjectionReference(PoseSolver):
 
 def batched_lm(cost: FrustumCost, X0: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                max_iterations: int = 500, ftol: float = 1e-8, xtol: float = 1e-8,
-               dedupe_tol: float = 1e-7):
+               dedupe_tol: float = 1e-7, alphas: tuple[float, ...] = (1.0, 2.0, 4.0, 8.0)):
     """Minimise ``cost`` from every row of X0 (B, P) at once; returns (X, costs, iterations).
 
     Levenberg-Marquardt on IRLS-weighted Gauss-Newton normal equations
@@ -134,25 +134,29 @@ def batched_lm(cost: FrustumCost, X0: np.ndarray, lo: np.ndarray, hi: np.ndarray
     """
     X = np.clip(np.array(X0, dtype=np.float64), lo, hi)
     B, P = X.shape
+    alphas = np.asarray(alphas, dtype=np.float64)
     lam = np.full(B, 1e-3)
     running = np.ones(B, bool)
 
-    def evaluate(Xa):
-        s_in, s_out, cache = cost.residuals(Xa)
-        c = 0.5 * (np.log1p(s_in).sum(axis=1) + np.log1p(s_out).sum(axis=1))
-        H = np.zeros((len(Xa), P, P))
-        g = np.zeros((len(Xa), P))
+    def normal_equations(cache, nb):
+        H = np.zeros((nb, P, P))
+        g = np.zeros((nb, P))
         for _, b, _, r, J in cost.jacobian_blocks(cache):
-            s = (r * r).sum(axis=1)
-            w = 1.0 / (1.0 + s)
+            w = 1.0 / (1.0 + (r * r).sum(axis=1))
             Jr = np.einsum("ak,akp->ap", r, J) * w[:, None]
             JJ = np.einsum("akp,akq->apq", J, J) * w[:, None, None]
             ub, start = np.unique(b, return_index=True)  # b is sorted (row-major nonzero)
             g[ub] += np.add.reduceat(Jr, start, axis=0)
             H[ub] += np.add.reduceat(JJ, start, axis=0)
-        return c, H, g
+        return H, g
 
-    C, H, G = evaluate(X)
+    def evaluate(Xa):
+        s_in, s_out, cache = cost.residuals(Xa)
+        c = 0.5 * (np.log1p(s_in).sum(axis=1) + np.log1p(s_out).sum(axis=1))
+        return c, cache
+
+    C, cache0 = evaluate(X)
+    H, G = normal_equations(cache0, B)
     it = 0
     for it in range(1, max_iterations + 1):
         idx = np.flatnonzero(running)
@@ -170,13 +174,23 @@ def batched_lm(cost: FrustumCost, X0: np.ndarray, lo: np.ndarray, hi: np.ndarray
             dx = -np.linalg.solve(A, ga[..., None])[..., 0]
         except np.linalg.LinAlgError:
             dx = -ga / np.maximum(np.einsum("bii->bi", A), 1e-9)
-        xn = np.clip(xa + dx, lo, hi)
-        cn, Hn, gn = evaluate(xn)
+        # extrapolating line search: the hinge residuals vanish past the border, so the
+        # quadratic model's step is often too short; try alphas and keep the best
+        na = len(alphas)
+        cand = np.clip(xa[None] + alphas[:, None, None] * dx[None], lo, hi)  # (na, A, P)
+        cc, cache = evaluate(cand.reshape(-1, P))
+        cc = cc.reshape(na, -1)
+        cc[~np.isfinite(cc)] = np.inf
+        best = np.argmin(cc, axis=0)
+        rows = best * len(idx) + np.arange(len(idx))
+        xn = cand[best, np.arange(len(idx))]
+        cn = cc[best, np.arange(len(idx))]
         acc = np.isfinite(cn) & (cn < C[idx])
+        Hn, gn = normal_equations(FrustumCost.take(cache, rows[acc]), int(acc.sum()))
         ia = idx[acc]
         rel = (C[ia] - cn[acc]) / np.maximum(C[ia], 1e-12)
         step = np.linalg.norm(xn[acc] - xa[acc], axis=1)
-        X[ia], C[ia], H[ia], G[ia] = xn[acc], cn[acc], Hn[acc], gn[acc]
+        X[ia], C[ia], H[ia], G[ia] = xn[acc], cn[acc], Hn, gn
         lam[ia] = np.maximum(lam[ia] / 3.0, 1e-9)
         lam[idx[~acc]] *= 4.0
         running[ia[(rel < ftol) | (step < xtol)]] = False
@@ -191,11 +205,17 @@ def batched_lm(cost: FrustumCost, X0: np.ndarray, lo: np.ndarray, hi: np.ndarray
 
 
 class InverseProjection(PoseSolver):
-    """Fast inverse projection: all restarts in one :func:`batched_lm` (see module doc)."""
+    """Fast inverse projection: all restarts in one :func:`batched_lm`, coarse to fine.
+
+    Stage 1 runs every restart on ``coarse_points`` random points (same in/out proportion;
+    None: skip), stage 2 refines the ``refine_top`` lowest-cost distinct stage-1 solutions on
+    all points (None: all restarts) until convergence; the lowest full-set cost wins.
+    """
 
     kind = "classification"
     mode = "2d"
-    default_conf = dict(_COMMON)
+    default_conf = {**_COMMON, "coarse_points": 1024, "coarse_iterations": 30,
+                    "refine_top": 4, "alphas": (1.0, 3.0, 9.0)}
 
     def _solve(self, problem: ClassificationProblem) -> PoseResult:
         c = self.conf
@@ -203,11 +223,37 @@ class InverseProjection(PoseSolver):
         if built is None:
             return PoseResult.failure("no predicted-in points")
         cost, yaw0 = built
-        X0 = restart_params(yaw0, self.mode, c)
+        X = restart_params(yaw0, self.mode, c)
         lo, hi = _bounds(cost.n_params, c)
-        X, C, it = batched_lm(cost, X0, lo, hi, int(c["max_iterations"]))
-        k = int(np.nanargmin(np.where(np.isfinite(C), C, np.inf)))
-        return _result(cost, X[k], C[k], it, self.mode, {"restart_costs": C, "yaw0": yaw0})
+        alphas = tuple(c["alphas"])
+        n_all = len(cost.points_in) + len(cost.points_out)
+        iters = 0
+        if c["coarse_points"] is not None and n_all > c["coarse_points"]:
+            rng = np.random.default_rng([int(c["seed"]), 1])
+            frac = c["coarse_points"] / n_all
+            ni = max(1, int(round(frac * len(cost.points_in))))
+            no = max(0, int(c["coarse_points"]) - ni)
+            sub = FrustumCost(
+                cost.points_in[rng.choice(len(cost.points_in), ni, replace=False)],
+                cost.points_out[rng.choice(len(cost.points_out), min(no, len(cost.points_out)),
+                                           replace=False)],
+                cost.K, cost.width, cost.height, cost.mode)
+            X, C1, it1 = batched_lm(sub, X, lo, hi, int(c["coarse_iterations"]), ftol=1e-6,
+                                    alphas=alphas)
+            iters += it1
+            if c["refine_top"] is not None:
+                order = np.argsort(np.where(np.isfinite(C1), C1, np.inf), kind="stable")
+                keep: list[int] = []
+                for k in order:
+                    if all(np.abs(X[k] - X[j]).max() > 1e-4 for j in keep):
+                        keep.append(int(k))
+                    if len(keep) == int(c["refine_top"]):
+                        break
+                X = X[keep]
+        X, C, it2 = batched_lm(cost, X, lo, hi, int(c["max_iterations"]), alphas=alphas)
+        iters += it2
+        k = int(np.argmin(np.where(np.isfinite(C), C, np.inf)))
+        return _result(cost, X[k], C[k], iters, self.mode, {"restart_costs": C, "yaw0": yaw0})
 
 
 for _mode in ("2d", "3d"):

@@ -115,19 +115,25 @@ class FrustumCost:
         return rodrigues(x[:, :3])
 
     def _project(self, X: np.ndarray, R: np.ndarray, t: np.ndarray):
-        """q = R X (B, N, 3) by explicit broadcasting (faster than matmul for 3x3)."""
-        q = np.empty((len(R), len(X), 3))
-        for k in range(3):
-            np.multiply(R[:, k, 0, None], X[None, :, 0], out=q[..., k])
-            q[..., k] += R[:, k, 1, None] * X[None, :, 1]
-            q[..., k] += R[:, k, 2, None] * X[None, :, 2]
-        p = q + t[:, None, :]
+        """(z, u, v), each (B, N), by explicit broadcasting; zero rotation terms skipped."""
         K = self.K
+        cols = []
+        for k in range(3):
+            acc = None
+            for j in range(3):
+                r = R[:, k, j, None]
+                if self.mode == "2d" and not np.any(r):
+                    continue
+                term = X[None, :, j] if self.mode == "2d" and np.all(r == 1) else r * X[None, :, j]
+                acc = term + t[:, k, None] if acc is None else acc + term
+            cols.append(acc)
+        px, py, pz = cols
         with np.errstate(divide="ignore", invalid="ignore"):
-            iz = 1.0 / p[..., 2]
-            u = (K[0, 0] * p[..., 0] + K[0, 1] * p[..., 1]) * iz + K[0, 2]
-            v = K[1, 1] * p[..., 1] * iz + K[1, 2]
-        return q, p, iz, u, v
+            iz = 1.0 / pz
+            upx = K[0, 0] * px + K[0, 1] * py if K[0, 1] else K[0, 0] * px
+            u = upx * iz + K[0, 2]
+            v = K[1, 1] * py * iz + K[1, 2]
+        return pz, u, v
 
     def residuals(self, x: np.ndarray):
         """Per-block squared norms ``s_in`` (B, Ni), ``s_out`` (B, No) and intermediates."""
@@ -135,27 +141,41 @@ class FrustumCost:
         R, Jl = self._rot(x)
         t = x[:, -3:]
         lo, hi = self.lo, self.hi
-        qi, pi_, izi, ui, vi = self._project(self.points_in, R, t)
+        zi, ui, vi = self._project(self.points_in, R, t)
         with np.errstate(invalid="ignore"):
             ru = np.maximum(lo[0] - ui, 0) + np.maximum(ui - hi[0], 0)
             rv = np.maximum(lo[1] - vi, 0) + np.maximum(vi - hi[1], 0)
-        rz = self.z_weight * np.maximum(-pi_[..., 2], 0)
-        s_in = ru * ru + rv * rv + rz * rz
-        qo, po, izo, uo, vo = self._project(self.points_out, R, t)
+        rz = np.maximum(-zi, 0) * self.z_weight
+        s_in = ru * ru
+        s_in += rv * rv
+        s_in += rz * rz
+        zo, uo, vo = self._project(self.points_out, R, t)
         c, h = (lo + hi) / 2, (hi - lo) / 2
         with np.errstate(invalid="ignore"):
             du = h[0] - np.abs(uo - c[0])
             dv = h[1] - np.abs(vo - c[1])
-            ind = (du > 0) & (dv > 0) & (po[..., 2] > 0)
-        ro = np.where(ind, du + dv, 0.0)
-        cache = dict(R=R, Jl=Jl, x=x, inside=(qi, pi_, izi, ui, vi, ru, rv, rz),
-                     outside=(qo, po, izo, uo, vo, ro, ind))
-        return np.nan_to_num(s_in, nan=np.inf), ro * ro, cache
+            ind = (du > 0) & (dv > 0) & (zo > 0)
+        ro = (du + dv) * ind
+        cache = dict(R=R, Jl=Jl, x=x, inside=(ui, vi, zi, ru, rv, rz), outside=(uo, vo, ro, ind))
+        s_in[~np.isfinite(s_in)] = np.inf
+        return s_in, ro * ro, cache
+
+    @staticmethod
+    def take(cache: dict, rows: np.ndarray) -> dict:
+        """The cache of :meth:`residuals` restricted to the batch rows ``rows``."""
+        return dict(R=cache["R"][rows], Jl=None if cache["Jl"] is None else cache["Jl"][rows],
+                    x=cache["x"][rows], inside=tuple(a[rows] for a in cache["inside"]),
+                    outside=tuple(a[rows] for a in cache["outside"]))
 
     def cost(self, x: np.ndarray) -> np.ndarray:
         """(B,) ``1/2 sum log(1 + s)`` over all blocks."""
         s_in, s_out, _ = self.residuals(x)
         return 0.5 * (np.log1p(s_in).sum(axis=1) + np.log1p(s_out).sum(axis=1))
+
+    def _gather(self, X_set, b, n, cache):
+        """Camera-frame points p (A, 3), rotated points q = R X (A, 3) at entries (b, n)."""
+        q = np.einsum("aij,aj->ai", cache["R"][b], X_set[n])
+        return q + cache["x"][b, -3:], q
 
     def _dpdx(self, X_set, q, b, n, cache) -> np.ndarray:
         """(A, 3, P) derivative of p w.r.t. the parameters at the gathered entries (b, n)."""
@@ -168,14 +188,14 @@ class FrustumCost:
             D[:, 0, 0] = -sy * X[:, 0] + cy * X[:, 2]
             D[:, 2, 0] = -cy * X[:, 0] - sy * X[:, 2]
         else:
-            D[:, :, :3] = -_skew(q[b, n]) @ cache["Jl"][b]
+            D[:, :, :3] = -_skew(q) @ cache["Jl"][b]
         D[:, 0, -3], D[:, 1, -2], D[:, 2, -1] = 1.0, 1.0, 1.0
         return D
 
-    def _pix_grad(self, p, iz, b, n):
-        """(A, 3) du/dp and dv/dp at gathered entries."""
+    def _pix_grad(self, pp):
+        """(A, 3) du/dp and dv/dp at camera points pp (A, 3)."""
         K = self.K
-        pp, izz = p[b, n], iz[b, n]
+        izz = 1.0 / pp[:, 2]
         du = np.stack([K[0, 0] * izz, K[0, 1] * izz,
                        -(K[0, 0] * pp[:, 0] + K[0, 1] * pp[:, 1]) * izz * izz], axis=1)
         dv = np.stack([np.zeros_like(izz), K[1, 1] * izz, -K[1, 1] * pp[:, 1] * izz * izz],
@@ -190,27 +210,29 @@ class FrustumCost:
         zero blocks have zero gradient and are left out.
         """
         lo, hi = self.lo, self.hi
-        qi, pi_, izi, ui, vi, ru, rv, rz = cache["inside"]
+        ui, vi, zi, ru, rv, rz = cache["inside"]
         out = []
         b, n = np.nonzero((ru > 0) | (rv > 0) | (rz > 0))
         if len(b):
-            du, dv = self._pix_grad(pi_, izi, b, n)
+            pp, q = self._gather(self.points_in, b, n, cache)
+            du, dv = self._pix_grad(pp)
             uu, vv = ui[b, n], vi[b, n]
             su = np.where(uu < lo[0], -1.0, np.where(uu > hi[0], 1.0, 0.0))
             sv = np.where(vv < lo[1], -1.0, np.where(vv > hi[1], 1.0, 0.0))
             gz = np.zeros((len(b), 3))
-            gz[:, 2] = np.where(pi_[b, n, 2] < 0, -self.z_weight, 0.0)
+            gz[:, 2] = np.where(pp[:, 2] < 0, -self.z_weight, 0.0)
             G = np.stack([su[:, None] * du, sv[:, None] * dv, gz], axis=1)  # (A, 3, 3)
-            J = G @ self._dpdx(self.points_in, qi, b, n, cache)
+            J = G @ self._dpdx(self.points_in, q, b, n, cache)
             r = np.stack([ru[b, n], rv[b, n], rz[b, n]], axis=1)
             out.append((0, b, n, r, J))
-        qo, po, izo, uo, vo, ro, ind = cache["outside"]
+        uo, vo, ro, ind = cache["outside"]
         b, n = np.nonzero(ind)
         if len(b):
-            du, dv = self._pix_grad(po, izo, b, n)
+            pp, q = self._gather(self.points_out, b, n, cache)
+            du, dv = self._pix_grad(pp)
             c = (lo + hi) / 2
             G = (-np.sign(uo[b, n] - c[0])[:, None] * du
                  - np.sign(vo[b, n] - c[1])[:, None] * dv)
-            J = G[:, None, :] @ self._dpdx(self.points_out, qo, b, n, cache)
+            J = G[:, None, :] @ self._dpdx(self.points_out, q, b, n, cache)
             out.append((len(self.points_in), b, n, ro[b, n][:, None], J))
         return out

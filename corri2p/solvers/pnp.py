@@ -10,10 +10,17 @@ import cv2
 import numpy as np
 
 from corri2p.geometry import project, se3_from_Rt, transform_points
-from corri2p.solvers.base import CorrespondenceProblem, PoseResult, PoseSolver, register_solver
+from corri2p.solvers.base import (
+    CorrespondenceProblem,
+    PoseResult,
+    PoseSolver,
+    register_alias,
+    register_solver,
+)
 
 __all__ = [
-    "EPnPRansacPaper", "OpenCVUsac", "refine_gauss_newton", "OpenCVUsacMsac", "PoseLibLORansac", "reprojection_inliers",
+    "EPnPRansacPaper", "OpenCVUsac", "OpenCVUsacMsac", "PoseLibLORansac", "refine_gauss_newton",
+    "reprojection_inliers",
 ]
 
 
@@ -255,3 +262,6 @@ class PoseLibLORansac(PoseSolver):
         return _finish(p, rvec, np.asarray(pose.t), c["threshold"], c["refine"],
                        int(info.get("iterations", 0)),
                        {"ransac_inliers": int(info.get("num_inliers", 0))})
+
+
+register_alias("pnp_default", "opencv_usac_msac")

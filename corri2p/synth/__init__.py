@@ -19,8 +19,10 @@ from tqdm import tqdm
 
 from ..errors import Corri2pError
 from .lidar import hdl32, hdl64
+from .truth import render_object_ids, render_object_ids_nuscenes, update_meta
 
-__all__ = ["generate_kitti", "generate_nuscenes", "SIZES", "MINI_SCENES"]
+__all__ = ["generate_kitti", "generate_nuscenes", "render_object_ids",
+           "render_object_ids_nuscenes", "SIZES", "MINI_SCENES"]
 
 
 @dataclass(frozen=True)
@@ -88,6 +90,8 @@ def generate_kitti(out: str | Path, sequences: tuple[str, ...] | list[str] | Non
     _prepare_out([out / "sequences" / s for s in seqs] + [out / "poses" / f"{s}.txt"
                                                            for s in seqs], overwrite)
     ids_root = Path(ids_out) if ids_out is not None else None
+    update_meta(out, "sequences", {s: {"seed": seed, "frames": counts[s], "az_step_deg": az}
+                                   for s in seqs}, format="kitti")
     jobs = [(out, s, counts[s], seed, az, ids_root) for s in seqs]
     with tqdm(total=sum(counts.values()), desc="synth kitti", unit="frame") as bar:
         if workers <= 1:
@@ -177,7 +181,8 @@ def generate_nuscenes(out: str | Path, version: str = "v1.0-mini", scenes: int |
     n = sz.nus_scenes if scenes is None else scenes
     specs = [SceneSpec(name, night, sweeps or sz.nus_sweeps, cam_hz or sz.nus_cam_hz, i)
              for i, (name, night) in enumerate(_scene_names(version, n))]
-    _prepare_out([out / version, out / "samples", out / "sweeps", out / "maps"], overwrite)
+    _prepare_out([out / version, out / "samples", out / "sweeps", out / "maps",
+                  out / "synth.json"], overwrite)
     scale = sz.nus_cam_scale if cam_scale is None else cam_scale
     ids_root = Path(ids_out) if ids_out is not None else None
     jobs = [(out, version, sp, seed, az_step_deg, scale, ids_root) for sp in specs]
@@ -194,6 +199,9 @@ def generate_nuscenes(out: str | Path, version: str = "v1.0-mini", scenes: int |
                 for r in ex.map(_nus_job, jobs):
                     results.append(r)
                     bar.update(1)
+    update_meta(out, "scenes", {sp.name: sp.n_sweeps for sp in specs}, format="nuscenes",
+                version=version, seed=seed, cam_hz=specs[0].cam_hz if specs else None,
+                cam_scale=scale, az_step_deg=az_step_deg)
     for r in results:
         for k, rows in r.items():
             tables[k].extend(rows)

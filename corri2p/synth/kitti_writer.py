@@ -18,7 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..geometry import pair_seed, rng_for, se3_inverse
+from ..geometry import rng_for, se3_inverse
 from .camera import random_lighting, render
 from .lidar import LidarModel, scan
 from .route import make_trajectory
@@ -100,21 +100,35 @@ def camera_offset(P: np.ndarray) -> np.ndarray:
     return T
 
 
-def write_sequence(root: Path, seq: str, n_frames: int, seed: int, lidar: LidarModel,
-                   ids_root: Path | None = None, progress=None) -> None:
-    """Generate and write sequence ``seq`` (``n_frames`` frames) under ``root``.
+@dataclass
+class SequenceSetup:
+    """Everything a sequence's frames are rendered from (rebuilt identically from the seed)."""
 
-    ``ids_root`` (optional, test use): also write per-pixel object ids
-    ``ids_root/sequences/XX/image_{2,3}/%06d.png`` (uint16) and per-point object ids
-    ``ids_root/sequences/XX/velodyne/%06d.npy`` (uint16), aligned with the written files.
-    """
+    scene: object
+    traj: object
+    light: object
+    times: np.ndarray
+    calib: KittiCalib
+    text: str
+    Tr: np.ndarray
+    offsets: list
+
+    def T_map_velo(self, k: int) -> np.ndarray:
+        lift = np.eye(4)
+        lift[2, 3] = VELO_HEIGHT
+        return self.traj.pose(float(self.times[k])) @ lift
+
+    def T_map_cam(self, k: int, cam: int) -> np.ndarray:
+        """Pose of camera ``cam`` (0..3) at frame k: ``T_map_velo inv(Tr) inv(T_i)``."""
+        return self.T_map_velo(k) @ se3_inverse(self.Tr) @ se3_inverse(self.offsets[cam])
+
+
+def setup_sequence(seq: str, n_frames: int, seed: int) -> SequenceSetup:
+    """Scene, trajectory, lighting, timestamps and calibration of sequence ``seq``."""
     fam = _family(seq)
-    width, height = fam["wh"]
     text = calib_text(seq)
     calib = parse_calib(text)
-    Tr = np.vstack([calib.Tr, [0, 0, 0, 1]])
-    T_cam_offsets = [camera_offset(P) for P in calib.P]
-
+    calib = KittiCalib(fam["wh"][0], fam["wh"][1], calib.P, calib.Tr)
     scene_rng = rng_for(seed, f"kitti/{seq}", "scene")
     route_len = n_frames * FRAME_DT * 11.0
     scene = build_scene(int(scene_rng.integers(1 << 62)), n_streets=int(np.clip(
@@ -124,7 +138,24 @@ def write_sequence(root: Path, seq: str, n_frames: int, seed: int, lidar: LidarM
     light = random_lighting(scene_rng, night=False)
     times = np.arange(n_frames) * FRAME_DT + rng_for(seed, f"kitti/{seq}", "times").normal(
         0, 2e-4, n_frames).cumsum() * (np.arange(n_frames) > 0)
+    return SequenceSetup(scene, traj, light, times, calib, text,
+                         np.vstack([calib.Tr, [0, 0, 0, 1]]),
+                         [camera_offset(P) for P in calib.P])
 
+
+def write_sequence(root: Path, seq: str, n_frames: int, seed: int, lidar: LidarModel,
+                   ids_root: Path | None = None, progress=None) -> None:
+    """Generate and write sequence ``seq`` (``n_frames`` frames) under ``root``.
+
+    ``ids_root`` (optional, test use): also write per-pixel object ids
+    ``ids_root/sequences/XX/image_{2,3}/%06d.png`` (uint16) and per-point object ids
+    ``ids_root/sequences/XX/velodyne/%06d.npy`` (uint16), aligned with the written files.
+    """
+    st = setup_sequence(seq, n_frames, seed)
+    scene, calib, text, times, light = st.scene, st.calib, st.text, st.times, st.light
+    width, height = calib.width, calib.height
+    if len(scene.obj_class) >= 1 << 16:
+        raise ValueError("too many objects for uint16 object ids")
     seq_dir = root / "sequences" / seq
     for sub in ("image_2", "image_3", "velodyne"):
         (seq_dir / sub).mkdir(parents=True, exist_ok=True)
@@ -135,23 +166,17 @@ def write_sequence(root: Path, seq: str, n_frames: int, seed: int, lidar: LidarM
         for sub in ("image_2", "image_3", "velodyne"):
             (ids_root / "sequences" / seq / sub).mkdir(parents=True, exist_ok=True)
 
-    lift = np.eye(4)
-    lift[2, 3] = VELO_HEIGHT
-    T_velo_cam0 = se3_inverse(Tr)
     poses = []
-    T_cam0first_map = None
+    T_cam0first_map = se3_inverse(st.T_map_cam(0, 0))
     for k in range(n_frames):
-        T_map_velo = traj.pose(float(times[k])) @ lift
-        T_map_cam0 = T_map_velo @ T_velo_cam0
-        if T_cam0first_map is None:
-            T_cam0first_map = se3_inverse(T_map_cam0)
-        poses.append(_fmt_pose(T_cam0first_map @ T_map_cam0))
+        T_map_velo = st.T_map_velo(k)
+        poses.append(_fmt_pose(T_cam0first_map @ st.T_map_cam(k, 0)))
         name = f"{k:06d}"
         pts = scan(scene, T_map_velo, lidar, rng_for(seed, f"kitti/{seq}/{name}", "velodyne"))
         cloud = np.c_[pts["points"], np.round(pts["intensity"] * 100) / 100].astype(np.float32)
         cloud.tofile(seq_dir / "velodyne" / f"{name}.bin")
         for cam in (2, 3):
-            T_map_cam = T_map_cam0 @ se3_inverse(T_cam_offsets[cam])
+            T_map_cam = st.T_map_cam(k, cam)
             K = calib.P[cam][:, :3]
             rng = rng_for(seed, f"kitti/{seq}/{name}", f"image_{cam}")
             rgb, ids = render(scene, K, width, height, T_map_cam, light, rng)

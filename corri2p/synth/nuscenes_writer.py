@@ -26,7 +26,7 @@ from . import textures as tx
 from .camera import random_lighting, render
 from .lidar import LidarModel, scan
 from .route import make_trajectory
-from .scene import CLS, MeshBuilder, build_scene
+from .scene import CLS, OPEN, MeshBuilder, build_scene
 
 CAM_K = [[1266.417203046554, 0.0, 816.2670197447984], [0.0, 1266.417203046554, 491.50706579294757],
          [0.0, 0.0, 1.0]]
@@ -66,10 +66,11 @@ def _T(translation, rotation) -> np.ndarray:
 
 
 def _ego_caster(T_lidar_ego: np.ndarray) -> o3d.t.geometry.RaycastingScene:
-    """The vehicle body (ego frame: x forward, rear axle at 0, roof 1.5 m) in the LiDAR frame."""
+    """The roof under the sensor (ego frame: 1.2 x 1.0 m, 0.4 m below the LiDAR), expressed
+    in the LiDAR frame: only the lowest beams see it, as on the real vehicle."""
     b = MeshBuilder()
-    b.box([1.3, 0, 0.85], [4.8, 1.9, 1.1], 0.0, 1, tx.EGO)
-    b.box([1.0, 0, 1.5], [2.6, 1.7, 0.2], 0.0, 1, tx.EGO)
+    c = se3_inverse(T_lidar_ego)[:3, 3]
+    b.box([c[0], c[1], c[2] - 0.45], [1.2, 1.0, 0.1], 0.0, 1, tx.EGO)
     v = np.concatenate(b.verts) @ T_lidar_ego[:3, :3].T + T_lidar_ego[:3, 3]
     rc = o3d.t.geometry.RaycastingScene()
     rc.add_triangles(o3d.core.Tensor(v.astype(np.float32)),
@@ -77,14 +78,31 @@ def _ego_caster(T_lidar_ego: np.ndarray) -> o3d.t.geometry.RaycastingScene:
     return rc
 
 
+def _scene_rng(name: str, n_sweeps: int, seed: int):
+    srng = rng_for(seed, f"nuscenes/{name}", "scene")
+    scene = build_scene(int(srng.integers(1 << 62)), n_streets=3 if n_sweeps < 200 else 4,
+                        layout=OPEN)
+    return scene, srng
+
+
+def _offset(scene) -> np.ndarray:
+    """Map frame to global frame: a translation keeping global coordinates positive."""
+    return np.array([150.0 - scene.city.xs[0], 150.0 - scene.city.ys[0], 0.0])
+
+
+def scene_for(name: str, n_sweeps: int, seed: int):
+    """The scene of ``name`` and its map-to-global offset (``X_global = X_map + offset``)."""
+    scene, _ = _scene_rng(name, n_sweeps, seed)
+    return scene, _offset(scene)
+
+
 def write_scene(root: Path, version: str, spec: SceneSpec, seed: int, lidar: LidarModel,
                 tables: dict[str, list], cam_scale: float = 1.0, ids_root: Path | None = None,
                 progress=None) -> None:
     """Generate scene ``spec``, write its files under ``root`` and append its table records."""
-    srng = rng_for(seed, f"nuscenes/{spec.name}", "scene")
-    scene = build_scene(int(srng.integers(1 << 62)), n_streets=3 if spec.n_sweeps < 200 else 4)
+    scene, srng = _scene_rng(spec.name, spec.n_sweeps, seed)
     traj = make_trajectory(srng, scene.city, spec.n_sweeps * 0.05 + 1.0,
-                           v_max=float(srng.uniform(5.0, 8.0)))
+                           v_max=float(srng.uniform(9.0, 12.0)))
     light = random_lighting(srng, night=spec.night)
     loc = LOCATIONS[spec.index % len(LOCATIONS)]
     hour = int(srng.integers(19, 23)) if spec.night else int(srng.integers(8, 17))
@@ -95,7 +113,7 @@ def write_scene(root: Path, version: str, spec: SceneSpec, seed: int, lidar: Lid
     t0_us = int(start.timestamp() * 1e6) + int(srng.integers(1_000_000))
     vehicle = "n015" if tz == 8 else "n008"
     logfile = f"{vehicle}-{start.strftime('%Y-%m-%d-%H-%M-%S')}{start.strftime('%z')}"
-    offset = np.array([150.0 - scene.city.xs[0], 150.0 - scene.city.ys[0], 0.0])
+    offset = _offset(scene)
 
     log_tok, scene_tok, map_tok = token(seed, spec.name, "log"), token(seed, spec.name), token(
         seed, spec.name, "map")

@@ -118,10 +118,23 @@ _CAR_COLORS = np.array([
 ])
 
 
-def make_city(rng: np.random.Generator, n_streets: int) -> City:
-    """Street centre lines with blocks of 45 to 100 m between them, half widths 5.5 to 7 m."""
+@dataclass(frozen=True)
+class Layout:
+    """How open the city is: street half widths (m), setback range (m), gap probability."""
+
+    half_widths: tuple[float, ...] = (5.5, 6.0, 6.5, 7.0)
+    setback: tuple[float, float] = (0.0, 1.5)
+    gap_prob: float = 0.35
+
+
+DENSE = Layout()  # KITTI-like residential streets
+OPEN = Layout((6.5, 7.5, 8.5, 9.5, 11.0), (0.0, 14.0), 0.7)  # wider boulevards, sparser frontage
+
+
+def make_city(rng: np.random.Generator, n_streets: int, layout: Layout = DENSE) -> City:
+    """Street centre lines with blocks of 45 to 100 m between them."""
     def axis():
-        hw = rng.choice([5.5, 6.0, 6.5, 7.0], size=n_streets)
+        hw = rng.choice(layout.half_widths, size=n_streets)
         gaps = rng.uniform(45, 100, size=n_streets - 1)
         pos = np.concatenate([[0.0], np.cumsum(gaps + hw[:-1] + hw[1:])])
         return pos, hw
@@ -214,7 +227,7 @@ def _fence(b: MeshBuilder, rng, start, along, length):
         b.box(np.r_[q, KERB_HEIGHT + h / 2], [0.09, 0.02, h - 0.2], yaw, obj, tx.FENCE)
 
 
-def _block(b: MeshBuilder, rng, x0, y0, x1, y1):
+def _block(b: MeshBuilder, rng, x0, y0, x1, y1, layout: Layout):
     sw = rng.uniform(2.5, 4.5)
     blk = b.new_object("sidewalk", [0.6, 0.6, 0.6], (x0, y0, x1, y1, sw, rng.uniform(-1, 1)))
     b.box([(x0 + x1) / 2, (y0 + y1) / 2, KERB_HEIGHT / 2], [x1 - x0, y1 - y0, KERB_HEIGHT],
@@ -227,14 +240,16 @@ def _block(b: MeshBuilder, rng, x0, y0, x1, y1):
             if width < 4:
                 break
             depth = min(rng.uniform(8, 18), depth_max)
-            set_back = sw + rng.uniform(0, 1.5)
+            set_back = sw + rng.uniform(*layout.setback)
             a = start + along * s + inward * set_back
             c = start + along * (s + width) + inward * (set_back + depth)
             if depth > 3:
                 _building(b, rng, min(a[0], c[0]), min(a[1], c[1]), max(a[0], c[0]),
                           max(a[1], c[1]), rng.uniform(6, 30))
             s += width
-            gap = rng.uniform(3, 9) if rng.random() < 0.35 else 0.0
+            gap = 0.0
+            if rng.random() < layout.gap_prob:
+                gap = rng.uniform(3, 6 + 20 * layout.gap_prob)
             if gap > 0 and s + gap < length - sw:
                 g0 = start + along * s + inward * (sw + 0.2)
                 if rng.random() < 0.6:
@@ -297,13 +312,13 @@ def _parked_cars(b: MeshBuilder, rng, city: City):
                         s += rng.uniform(5.5, 8.0)
 
 
-def build_scene(seed: int, n_streets: int = 5) -> Scene:
+def build_scene(seed: int, n_streets: int = 5, layout: Layout = DENSE) -> Scene:
     """Generate the scene of ``seed``: an ``n_streets x n_streets`` grid plus border blocks.
 
     Returns a :class:`Scene` ready for ray casting. Deterministic in ``seed``.
     """
     rng = np.random.default_rng(seed)
-    city = make_city(rng, n_streets)
+    city = make_city(rng, n_streets, layout)
     b = MeshBuilder()
     ego = b.new_object("ego", [0.9, 0.9, 0.9])
     ext = 60.0
@@ -321,6 +336,6 @@ def build_scene(seed: int, n_streets: int = 5) -> Scene:
     for i in range(len(xe) - 1):
         for j in range(len(ye) - 1):
             _block(b, rng, xe[i] + hxe[i], ye[j] + hye[j], xe[i + 1] - hxe[i + 1],
-                   ye[j + 1] - hye[j + 1])
+                   ye[j + 1] - hye[j + 1], layout)
     _parked_cars(b, rng, city)
     return b.build(city, texture_seed=int(rng.integers(1 << 30)), ego_obj=ego)

@@ -18,16 +18,19 @@ TRUNK, FOLIAGE, CAR_BODY, CAR_GLASS, TIRE, FENCE, EGO = range(8, 15)
 _MASK32 = 0xFFFFFFFF
 
 
-@lru_cache(maxsize=16)
+@lru_cache(maxsize=1024)
 def _table(seed: int) -> np.ndarray:
-    return np.random.default_rng(seed & _MASK32).random((256, 256), dtype=np.float32)
+    return np.random.default_rng(seed & _MASK32).random(1 << 16, dtype=np.float32)
 
 
 def hash01(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray | int, seed: int) -> np.ndarray:
-    """Deterministic pseudo-random value in [0, 1) of integer lattice points (a 256 x 256
-    table per seed, so the pattern repeats every 256 lattice units)."""
-    ix, iy, iz = (np.asarray(a).astype(np.int32) for a in (ix, iy, iz))
-    return _table(seed)[(ix + 97 * iz) & 255, (iy + 31 * iz + (ix >> 8) * 17) & 255]
+    """Deterministic pseudo-random value in [0, 1) of integer lattice points (a table of
+    256 x 256 values per seed, so the pattern repeats every 256 lattice units)."""
+    ix = np.asarray(ix).astype(np.int32, copy=False)
+    iy = np.asarray(iy).astype(np.int32, copy=False)
+    a = (ix + 97 * iz) & 255 if np.ndim(iz) or iz else ix & 255
+    b = (iy + 31 * iz + (ix >> 8) * 17) & 255
+    return np.take(_table(seed), (a << 8) | b)
 
 
 def value_noise2(x: np.ndarray, y: np.ndarray, seed: int) -> np.ndarray:
@@ -35,7 +38,7 @@ def value_noise2(x: np.ndarray, y: np.ndarray, seed: int) -> np.ndarray:
     ix, iy = np.floor(x), np.floor(y)
     fx, fy = x - ix, y - iy
     fx, fy = fx * fx * (3 - 2 * fx), fy * fy * (3 - 2 * fy)
-    ix, iy = ix.astype(np.int64), iy.astype(np.int64)
+    ix, iy = ix.astype(np.int32), iy.astype(np.int32)
     a, b = hash01(ix, iy, 0, seed), hash01(ix + 1, iy, 0, seed)
     c, d = hash01(ix, iy + 1, 0, seed), hash01(ix + 1, iy + 1, 0, seed)
     return ((a + (b - a) * fx) * (1 - fy) + (c + (d - c) * fx) * fy).astype(np.float32)
@@ -46,7 +49,7 @@ def value_noise3(p: np.ndarray, seed: int) -> np.ndarray:
     i = np.floor(p)
     f = p - i
     f = f * f * (3 - 2 * f)
-    i = i.astype(np.int64)
+    i = i.astype(np.int32)
     out = np.zeros(len(p), np.float32)
     for dx in (0, 1):
         wx = f[:, 0] if dx else 1 - f[:, 0]
@@ -139,7 +142,8 @@ def _facade(params, color, p: np.ndarray, n: np.ndarray, seed: int, night: bool)
     in_cols = (col >= 0) & (col < ncols) & (h < height - 0.8)
     upper = floor >= 1
     win = in_cols & upper & (u > 0) & (u < ww) & (v > sill) & (v < sill + wh)
-    frame = in_cols & upper & (u > -0.08) & (u < ww + 0.08) & (v > sill - 0.08) & (v < sill + wh + 0.1)
+    frame = in_cols & upper & (u > -0.08) & (u < ww + 0.08) & (v > sill - 0.08)
+    frame &= v < sill + wh + 0.1
     shop = (floor == 0) & (h > 0.6) & (h < fh - 0.5) & (np.mod(s - start, 4.0) < 3.0) & (s > 0.8)
     shop &= s < length - 0.8
     # wall textures by style: 0 plaster, 1 brick-like courses, 2 concrete panels, 3 glass tower
@@ -174,7 +178,8 @@ def _sign(params, p: np.ndarray, seed: int):
     red = np.array([0.75, 0.08, 0.07], np.float32)
     blue = np.array([0.1, 0.2, 0.7], np.float32)
     face = np.where((shape == 0)[:, None], np.where(inner[:, None], white, red), blue)
-    face = np.where((shape == 1)[:, None] & (np.abs(p[:, 2] - c[:, 2]) < 0.06)[:, None], white, face)
+    bar = (shape == 1) & (np.abs(p[:, 2] - c[:, 2]) < 0.06)
+    face = np.where(bar[:, None], white, face)
     back = np.full_like(face, 0.5)
     albedo = np.where(ring[:, None], face, back)
     return albedo, np.where(ring, 0.95, 0.4)

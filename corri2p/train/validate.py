@@ -61,7 +61,8 @@ def validate(model: torch.nn.Module, loader: Any, device: torch.device, threshol
              solver_name: str = "epnp_ransac_paper", max_pairs: int = 0, seed: int = 0,
              cell_convention: str = "centre") -> dict[str, float]:
     """Overlap recall / precision / F2 of cells and points and, with a solver, pose errors
-    (paper scheme and all-pairs scheme; ``solver_name`` "" or "none" skips them) over (up to ``max_pairs``) pairs of ``loader``."""
+    (paper scheme and all-pairs scheme; ``solver_name`` "" or "none" skips them) over (up to
+    ``max_pairs``) pairs of ``loader``."""
     was_training = model.training
     model.eval()
     solver = None

@@ -1,0 +1,56 @@
+"""Shared fixtures: tiny synthetic KITTI-odometry and nuScenes datasets (corri2p.synth).
+
+Generated once per test session into a temporary folder, seed 0, ``size="tiny"``:
+
+- ``synth_kitti_root``: sequences 00 (1241x376 calibration) and 09 (1226x370), 3 frames each;
+- ``synth_nuscenes_root``: v1.0-mini with scene-0061 (day, mini_train), scene-0103 (day,
+  mini_val) and scene-1077 (night, mini_train), 40 LiDAR sweeps (4 key frames) each, CAM_FRONT
+  at the key frames only.
+
+``synth_kitti_ids`` / ``synth_nuscenes_ids`` hold the generator's object-id renders of the
+same files (outside the dataset roots, which stay in the exact real layout).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+
+@pytest.fixture(scope="session")
+def _synth_kitti(tmp_path_factory):
+    from corri2p.synth import generate_kitti
+
+    base = tmp_path_factory.mktemp("synth")
+    root, ids = base / "kitti", base / "kitti-ids"
+    generate_kitti(root, size="tiny", seed=0, ids_out=ids)
+    return root, ids
+
+
+@pytest.fixture(scope="session")
+def synth_kitti_root(_synth_kitti):
+    return _synth_kitti[0]
+
+
+@pytest.fixture(scope="session")
+def synth_kitti_ids(_synth_kitti):
+    return _synth_kitti[1]
+
+
+@pytest.fixture(scope="session")
+def _synth_nuscenes(tmp_path_factory):
+    from corri2p.synth import generate_nuscenes
+
+    base = tmp_path_factory.mktemp("synth")
+    root, ids = base / "nuscenes", base / "nuscenes-ids"
+    generate_nuscenes(root, version="v1.0-mini", size="tiny", seed=0, ids_out=ids)
+    return root, ids
+
+
+@pytest.fixture(scope="session")
+def synth_nuscenes_root(_synth_nuscenes):
+    return _synth_nuscenes[0]
+
+
+@pytest.fixture(scope="session")
+def synth_nuscenes_ids(_synth_nuscenes):
+    return _synth_nuscenes[1]

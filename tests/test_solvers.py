@@ -1,0 +1,122 @@
+"""Tests of corri2p.solvers: registry, PnP solvers and DeepI2P inverse projection."""
+
+import numpy as np
+import pytest
+
+from corri2p.metrics import pose_errors, rre, rte
+from corri2p.solvers import (
+    ClassificationProblem,
+    CorrespondenceProblem,
+    get_solver,
+    list_solvers,
+    solver_class,
+)
+from corri2p.solvers.invproj import build_cost
+from corri2p.solvers.invproj_model import params_to_T
+from corri2p.solvers.synthetic import make_classification_problem, make_correspondence_problem
+
+PNP = list_solvers("correspondence")
+
+
+def test_registry():
+    assert "epnp_ransac_paper" in PNP and "inverse_projection_2d" not in PNP
+    assert {"inverse_projection_2d", "inverse_projection_3d", "inverse_projection_2d_reference",
+            "inverse_projection_3d_reference"} <= set(list_solvers("classification"))
+    assert "pnp_default" in list_solvers(aliases=True)
+    assert solver_class("pnp_default") is solver_class("opencv_usac_msac")
+    with pytest.raises(KeyError):
+        get_solver("no_such_solver")
+    with pytest.raises(ValueError, match="unknown conf"):
+        get_solver("epnp_ransac_paper", iteratons=5)
+    assert get_solver("epnp_ransac_paper").conf["iterations"] == 500
+    with pytest.raises(TypeError):
+        get_solver("pnp_default")(ClassificationProblem(np.zeros((3, 3)), np.ones(3), np.eye(3),
+                                                        4, 4))
+
+
+def test_problem_shapes_are_checked():
+    with pytest.raises(ValueError):
+        CorrespondenceProblem(np.zeros((5, 3)), np.zeros((5, 3)), np.eye(3))
+    with pytest.raises(ValueError):
+        CorrespondenceProblem(np.zeros((5, 2)), np.zeros((4, 3)), np.eye(3))
+
+
+@pytest.mark.parametrize("name", PNP)
+def test_pnp_recovers_ground_truth_noise_free(name):
+    if name == "poselib_lo_ransac":
+        pytest.importorskip("poselib")
+    case = make_correspondence_problem(np.random.default_rng(0), 500, 0.0, noise_px=0.0)
+    res = get_solver(name)(case.problem)
+    assert res.success and res.time_s > 0
+    assert rte(res.T_cam_pc, case.T_cam_pc) < 1e-3
+    assert rre(res.T_cam_pc, case.T_cam_pc) < 1e-2
+    assert res.num_inliers >= 495 and res.inliers.shape == (500,)
+
+
+@pytest.mark.parametrize("name", PNP)
+def test_pnp_degrades_gracefully_with_noise_and_outliers(name):
+    if name == "poselib_lo_ransac":
+        pytest.importorskip("poselib")
+    clean = make_correspondence_problem(np.random.default_rng(1), 2000, 0.0, noise_px=0.0)
+    noisy = make_correspondence_problem(np.random.default_rng(1), 2000, 0.5, noise_px=0.3)
+    r0, r1 = get_solver(name)(clean.problem), get_solver(name)(noisy.problem)
+    e0 = rte(r0.T_cam_pc, clean.T_cam_pc)
+    e1 = rte(r1.T_cam_pc, noisy.T_cam_pc)
+    assert r1.success and e0 < e1 < 1.0 and rre(r1.T_cam_pc, noisy.T_cam_pc) < 2.0
+    # the inliers found are mostly the true inliers
+    assert (r1.inliers & noisy.truth).sum() > 0.8 * noisy.truth.sum()
+
+
+def test_pnp_failure_is_reported_and_counted():
+    p = CorrespondenceProblem(np.zeros((3, 2)), np.ones((3, 3)), np.eye(3))
+    res = get_solver("pnp_default")(p)
+    assert not res.success and np.isnan(res.T_cam_pc).all()
+    err = pose_errors(res.T_cam_pc[None], np.eye(4)[None])
+    assert err.n_missing == 1
+
+
+def test_frustum_cost_zero_at_ground_truth_with_true_labels():
+    case = make_classification_problem(np.random.default_rng(2), 3000, flip_ratio=0.0)
+    cost, _ = build_cost(case.problem, "2d", None)
+    yaw = np.arctan2(case.T_cam_pc[0, 2], case.T_cam_pc[0, 0])
+    x_gt = np.r_[yaw, case.T_cam_pc[:3, 3]]
+    assert np.allclose(params_to_T(x_gt, "2d"), case.T_cam_pc)
+    assert cost.cost(x_gt[None])[0] == pytest.approx(0.0, abs=1e-9)
+    assert cost.cost((x_gt + [0.2, 1.0, 0, 0])[None])[0] > 1.0
+
+
+@pytest.mark.parametrize("mode", ["2d", "3d"])
+def test_inverse_projection_recovers_ground_truth_noise_free(mode):
+    case = make_classification_problem(np.random.default_rng(3), 3000, flip_ratio=0.0)
+    res = get_solver(f"inverse_projection_{mode}")(case.problem)
+    assert res.success and res.cost < 5.0
+    assert rte(res.T_cam_pc, case.T_cam_pc) < 0.5 and rre(res.T_cam_pc, case.T_cam_pc) < 2.0
+
+
+@pytest.mark.parametrize("mode", ["2d", "3d"])
+@pytest.mark.parametrize("seed", [100, 103])
+def test_batched_matches_reference_on_fixed_seeds(mode, seed):
+    case = make_classification_problem(np.random.default_rng(seed), 1500, flip_ratio=0.03)
+    conf = {"restarts": 12, "seed": 7}
+    ref = get_solver(f"inverse_projection_{mode}_reference", **conf)(case.problem)
+    fast = get_solver(f"inverse_projection_{mode}", **conf)(case.problem)
+    assert fast.cost <= ref.cost * (1 + 1e-6)
+    assert rte(fast.T_cam_pc, case.T_cam_pc) < 2.0
+    # seeded: the same run twice gives the same answer
+    again = get_solver(f"inverse_projection_{mode}", **conf)(case.problem)
+    assert again.cost == fast.cost
+
+
+def test_inverse_projection_without_in_points_fails():
+    p = ClassificationProblem(np.random.default_rng(0).normal(size=(50, 3)), np.zeros(50),
+                              np.eye(3), 10, 10)
+    assert not get_solver("inverse_projection_2d")(p).success
+    assert not get_solver("inverse_projection_2d_reference")(p).success
+
+
+def test_bounds_are_respected():
+    case = make_classification_problem(np.random.default_rng(4), 2000, t_range=(0, 0, 0))
+    res = get_solver("inverse_projection_2d", t_lower=(-1, -0.1, -1), t_upper=(1, 0.1, 1))(
+        case.problem)
+    t = res.T_cam_pc[:3, 3]
+    assert np.all(t >= [-1, -0.1, -1]) and np.all(t <= [1, 0.1, 1])
