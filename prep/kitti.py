@@ -13,7 +13,8 @@ import os
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+# the script folder must not shadow packages (prep/nuscenes.py vs nuscenes-devkit)
+sys.path[0] = str(Path(__file__).resolve().parent.parent)
 
 from corri2p.errors import cli_errors  # noqa: E402
 

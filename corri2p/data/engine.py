@@ -387,6 +387,9 @@ def run_prep(
     shutil.rmtree(staging, ignore_errors=True)
     for s in skipped:
         print(f"skipped: {s['file']}: {s['reason']}", file=sys.stderr)
+    if not any(counts.values()):
+        raise Corri2pError(f"{out}: no pair was kept (filtered: {filtered or 'none'}; "
+                           f"skipped: {len(skipped)}); see {out / 'manifest.json'}")
     result = PrepResult(out, counts, skipped, True, time.perf_counter() - t0)
     if skipped and not allow_skips:
         raise SkippedFramesError(skipped, out)

@@ -158,6 +158,7 @@ def list_tasks(root: str | Path, versions: Sequence[str], conf: Mapping[str, Any
                 tasks.append(Task(
                     f"{scene['name']}-{i:05d}", split,
                     {"root": str(root), "version": version, "scene": scene["name"],
+                     "sweep_index": i,
                      "lidar_token": sd["token"], "cam_token": cam["token"],
                      "image": cam["filename"], "K": cam_cs["camera_intrinsic"],
                      "sweeps": sweeps}))
@@ -220,7 +221,8 @@ def process_sample(task: Task, params: Mapping[str, Any]) -> list[dict[str, Any]
         "intensity": nearest_intensity(pts_cam, raw, raw_int).astype(np.float32),
         **pert,
         "source": {"dataset": "nuscenes", "version": pl["version"], "scene": pl["scene"],
-                   "lidar": pl["sweeps"][0]["file"], "image": pl["image"],
+                   "sweep_index": pl["sweep_index"], "lidar": pl["sweeps"][0]["file"],
+                   "image": pl["image"],
                    "num_sweeps": len(pl["sweeps"])},
     }]
 
