@@ -39,7 +39,7 @@ def _walk(rng: np.random.Generator, city: City, length: float) -> np.ndarray:
     while total < length:
         left, right = np.array([-d[1], d[0]]), np.array([d[1], -d[0]])
         options = [o for o in (d, d, left, right) if ok(node, o)]
-        if rng.random() < 0.45:
+        if rng.random() < 0.3:
             turns = [o for o in options if not np.array_equal(o, d)]
             options = turns or options
         d = options[rng.integers(len(options))]
@@ -101,9 +101,9 @@ class Trajectory:
 
 
 def make_trajectory(rng: np.random.Generator, city: City, duration: float, v_max: float,
-                    a_lat: float = 2.0) -> Trajectory:
+                    a_lat: float = 3.0) -> Trajectory:
     """A drive of at least ``duration`` seconds at up to ``v_max`` m/s, slowing to
-    ``sqrt(a_lat / curvature)`` in turns (speed changes spread over about 15 m)."""
+    ``sqrt(a_lat / curvature)`` in turns (speed changes spread over about 8 m)."""
     poly = _walk(rng, city, duration * v_max + 40.0)
     centre = _densify(poly, radius=8.0)
     tangent = np.gradient(centre, axis=0)
@@ -117,7 +117,7 @@ def make_trajectory(rng: np.random.Generator, city: City, duration: float, v_max
     yaw = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
     kappa = np.abs(np.gradient(yaw, s))
     v = np.minimum(v_max, np.sqrt(a_lat / np.maximum(kappa, 1e-6)))
-    win = max(int(15.0 / np.mean(np.diff(s))), 1)
+    win = max(int(8.0 / np.mean(np.diff(s))), 1)
     v = uniform_filter1d(minimum_filter1d(v, 2 * win + 1, mode="nearest"), 2 * win + 1,
                          mode="nearest")
     v = np.maximum(v, 1.5)

@@ -1,0 +1,1 @@
+"""The benchmark harness (the main job behind benchmark/run.py)."""

@@ -1,0 +1,227 @@
+"""The main job: prepare what is missing, train or reuse each network, predict with every
+method on the same frozen test pairs (pass one), score the predictions (pass two), write the
+leaderboards.
+
+Caches, each keyed by a hash of everything it depends on, so a changed config never reuses a
+stale result and an unchanged one is never recomputed:
+
+- prepared data: ``data/prepared/<preset name>-s<seed>/`` (the prep's own manifest guards it);
+- networks: ``outputs/<dataset>/<profile>/networks/<key>-<hash(train conf, data)>/``;
+- predictions: ``outputs/<dataset>/<profile>/methods/<name>-<hash(method, network, test)>/``
+  with ``predictions.h5`` and the resolved ``conf.yaml``.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from omegaconf import OmegaConf
+from tqdm import tqdm
+
+from ..conf import conf_hash, conf_to_dict, save_conf
+from ..errors import Corri2pError
+from ..settings import leaderboards_dir, outputs_dir, prepared_dir, raw_dir
+
+__all__ = ["BenchConf", "DATASETS", "run_benchmark", "prepare_dataset"]
+
+DATASETS = ("synth-kitti", "synth-nuscenes", "kitti", "nuscenes")
+PERTURBATION = "yaw U(-2π, 2π) about camera y; tx, tz U(-10, 10) m; ty = 0"
+
+
+@dataclass
+class BenchConf:
+    methods: list[str] = field(default_factory=lambda: ["all"])
+    dataset: str = "synth-kitti"
+    profile: str = "cpu"
+    data: str = ""  # a prepared folder (train.h5 / test.h5); default from dataset + profile
+    raw: str = ""  # raw dataset root (kitti / nuscenes); synthetic data is generated if absent
+    synth_size: str = "bench"  # size of generated synthetic raw data
+    seed: int = 0
+    workers: int = 2  # prep workers
+    device: str = "cpu"
+    overwrite: bool = False  # retrain networks and recompute predictions
+    overwrite_eval: bool = False  # recompute predictions (and scores)
+    max_test_pairs: int = 0  # 0: every test pair
+    leaderboards: str = ""  # default leaderboards/<dataset>
+    outputs: str = ""  # default outputs/
+    net_overrides: dict[str, list[str]] = field(default_factory=dict)  # key -> [k=v, ...]
+    method_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)  # name -> options
+
+
+def _prep_preset(dataset: str, profile: str) -> str:
+    base = "nuscenes" if "nuscenes" in dataset else "kitti"
+    return base if profile == "paper" else f"{base}-cpu"
+
+
+def prepare_dataset(conf: BenchConf) -> Path:
+    """The prepared folder of the run: ``conf.data`` as given, or generated (synthetic raw
+    data) and prepared with the profile's preset, each step only if absent."""
+    if conf.data:
+        data = Path(conf.data)
+        if not (data / "test.h5").is_file():
+            raise Corri2pError(f"{data}: no test.h5 (prepare it with prep/kitti.py or "
+                               "prep/nuscenes.py, or leave --data out)")
+        return data
+    from ..data import kitti, nuscenes
+    from ..data.presets import load_preset, preset_name
+
+    preset = _prep_preset(conf.dataset, conf.profile)
+    raw = Path(conf.raw) if conf.raw else raw_dir(conf.dataset)
+    if conf.dataset.startswith("synth-") and not conf.raw and not _raw_present(raw):
+        from ..synth import generate_kitti, generate_nuscenes
+
+        gen = generate_nuscenes if conf.dataset == "synth-nuscenes" else generate_kitti
+        gen(raw, size=conf.synth_size, seed=conf.seed, workers=conf.workers, overwrite=True)
+    elif not raw.exists():
+        raise Corri2pError(f"{raw}: no raw {conf.dataset} data; pass --raw ROOT")
+    name = f"{preset_name(load_preset(preset))}-s{conf.seed}"
+    out = prepared_dir(f"{conf.dataset}-{name}")
+    prep = nuscenes.prepare if "nuscenes" in conf.dataset else kitti.prepare
+    prep(raw, out, preset=preset, seed=conf.seed, workers=conf.workers, allow_skips=True,
+         dataset_name=conf.dataset)
+    return out
+
+
+def _raw_present(raw: Path) -> bool:
+    return (raw / "synth.json").exists() and ((raw / "sequences").is_dir() or
+                                              any(raw.glob("v1.0-*")))
+
+
+def _data_fingerprint(data: Path) -> str:
+    manifest = data / "manifest.json"
+    if manifest.exists():
+        return json.loads(manifest.read_text())["checksums"].get("train.h5", "") + json.loads(
+            manifest.read_text())["checksums"].get("test.h5", "")
+    return f"{(data / 'train.h5').stat().st_size}-{(data / 'test.h5').stat().st_mtime_ns}"
+
+
+@dataclass
+class _Stage:
+    kind: str  # train | predict | score
+    name: str
+
+
+def run_benchmark(conf: BenchConf) -> Path:
+    """Run the whole job of ``conf``; return the leaderboards folder."""
+    from ..eval.leaderboards import MethodResult, write_leaderboards
+    from ..eval.predictions import read_predictions
+    from ..eval.score import score_predictions
+    from ..methods import network_train_conf, predict, select
+    from ..train import train
+
+    if conf.dataset not in DATASETS:
+        raise Corri2pError(f"unknown dataset {conf.dataset!r}; known: {', '.join(DATASETS)}")
+    t0 = time.perf_counter()
+    specs = select(list(conf.methods))
+    data = prepare_dataset(conf)
+    test_file = data / "test.h5"
+    out_root = (Path(conf.outputs) if conf.outputs else outputs_dir()) / conf.dataset / conf.profile
+    fingerprint = _data_fingerprint(data)
+
+    # resolve every cache key first, so the progress bar knows the work ahead
+    networks: dict[str, tuple[Any, Path]] = {}
+    for spec in specs:
+        if spec.network in networks:
+            continue
+        tconf = network_train_conf(spec.network, conf.profile, str(data),
+                                   conf.net_overrides.get(spec.network, []))
+        ident = {k: v for k, v in conf_to_dict(tconf).items()
+                 if k not in ("out", "resume", "progress", "data", "num_workers", "threads")}
+        key = conf_hash({"train": ident, "data": fingerprint})
+        run_dir = out_root / "networks" / f"{spec.network}-{key}"
+        networks[spec.network] = (tconf, run_dir)
+    methods: dict[str, tuple[Any, Path]] = {}
+    for spec in specs:
+        options = {**spec.options, **conf.method_overrides.get(spec.name, {})}
+        spec = type(spec)(**{**asdict(spec), "options": options})
+        _, run_dir = networks[spec.network]
+        key = conf_hash({"method": asdict(spec), "network": run_dir.name, "test": fingerprint,
+                         "max_pairs": conf.max_test_pairs})
+        methods[spec.name] = (spec, out_root / "methods" / f"{spec.name}-{key}")
+
+    stages = [_Stage("train", k) for k, (_, d) in networks.items()
+              if conf.overwrite or not (d / "model.pt").exists()]
+    stages += [_Stage("predict", n) for n, (_, d) in methods.items()
+               if conf.overwrite or conf.overwrite_eval or not (d / "predictions.h5").exists()]
+    bar = tqdm(total=len(stages) + len(methods) + 1, desc="benchmark", unit="stage",
+               dynamic_ncols=True, file=sys.stderr, disable=None)
+
+    for key, (tconf, run_dir) in networks.items():
+        if not any(s.kind == "train" and s.name == key for s in stages):
+            continue
+        bar.set_description(f"train {key}")
+        if conf.overwrite and run_dir.exists():
+            shutil.rmtree(run_dir)
+        run_dir.parent.mkdir(parents=True, exist_ok=True)
+        overrides = OmegaConf.merge(tconf, {"out": str(run_dir), "resume": run_dir.exists(),
+                                            "device": conf.device})
+        train(overrides)
+        bar.update(1)
+
+    results = []
+    for name, (spec, mdir) in methods.items():
+        pred_path = mdir / "predictions.h5"
+        if conf.overwrite or conf.overwrite_eval or not pred_path.exists():
+            bar.set_description(f"predict {name}")
+            mdir.mkdir(parents=True, exist_ok=True)
+            save_conf({"method": asdict(spec), "network": conf_to_dict(networks[spec.network][0]),
+                       "network_run": str(networks[spec.network][1]),
+                       "data": str(data), "test_fingerprint": fingerprint},
+                      mdir / "conf.yaml")
+            predict(spec, networks[spec.network][1], test_file, pred_path, device=conf.device,
+                    max_pairs=conf.max_test_pairs or None)
+            bar.update(1)
+        bar.set_description(f"score {name}")
+        pred = read_predictions(pred_path)
+        scores = score_predictions(pred, test_file)
+        (mdir / "summary.json").write_text(json.dumps(scores.summary, indent=2, default=float))
+        results.append(MethodResult(spec, scores, pred.attrs, pred_path))
+        bar.update(1)
+
+    bar.set_description("leaderboards")
+    from ..data.pairs import PairFile
+
+    with PairFile(test_file) as f:
+        attrs = f.attrs
+    protocol = {
+        "dataset": conf.dataset,
+        "paper_key": "nuscenes" if "nuscenes" in conf.dataset else "kitti",
+        "perturbation": PERTURBATION,
+        "points": attrs.get("num_points"),
+        "image": "x".join(str(x) for x in attrs.get("crop_hw", attrs.get("image_hw", []))),
+        "profile": conf.profile,
+    }
+    lb = Path(conf.leaderboards) if conf.leaderboards else leaderboards_dir() / conf.dataset
+    write_leaderboards(results, lb, protocol, test_file)
+    (lb / "run.json").write_text(json.dumps({
+        "methods": [r.spec.name for r in results], "profile": conf.profile,
+        "data": str(data), "seconds": round(time.perf_counter() - t0, 1),
+    }, indent=2))
+    bar.update(1)
+    bar.close()
+    return lb
+
+
+def parse_overrides(items: Sequence[str]) -> tuple[dict[str, list[str]], dict[str, dict]]:
+    """``net.<key>.<dotted>=value`` and ``method.<name>.<option>=value`` overrides."""
+    net: dict[str, list[str]] = {}
+    meth: dict[str, dict[str, Any]] = {}
+    for item in items:
+        lhs, sep, value = item.partition("=")
+        parts = lhs.split(".")
+        if not sep or len(parts) < 3 or parts[0] not in ("net", "method"):
+            raise Corri2pError(f"bad override {item!r}: use net.<network>.<key>=value or "
+                               "method.<name>.<option>=value")
+        if parts[0] == "net":
+            net.setdefault(parts[1], []).append(f"{'.'.join(parts[2:])}={value}")
+        else:
+            meth.setdefault(parts[1], {})[".".join(parts[2:])] = OmegaConf.from_dotlist(
+                [f"v={value}"]).v
+    return net, meth
