@@ -40,8 +40,11 @@ install: $(STAMP)
 test: install
 	$(PY) -m pytest
 
+# The main job on the embedded synthetic data: every method on synthetic KITTI, Table I on
+# synthetic nuScenes. Each step is cached; a rerun with nothing changed takes seconds.
 bench: install
-	$(PY) benchmark/run.py --methods all
+	$(PY) benchmark/run.py --methods all --dataset synth-kitti
+	$(PY) benchmark/run.py --methods table1 --dataset synth-nuscenes
 
 lint: install
 	$(VENV)/bin/ruff check corri2p prep benchmark tests

@@ -40,7 +40,8 @@ from .. import __version__
 from ..errors import Corri2pError, InputError
 from .pairs import FIELDS, PairWriter
 
-__all__ = ["Task", "PrepResult", "run_prep", "SkippedFramesError", "Filtered"]
+__all__ = ["Task", "PrepResult", "run_prep", "run_preset_prep", "SkippedFramesError",
+           "Filtered"]
 
 STAGING = ".staging"
 ARRAY_FIELDS = [name for name, (dtype, _) in FIELDS.items() if dtype is not None]
@@ -394,3 +395,33 @@ def run_prep(
     if skipped and not allow_skips:
         raise SkippedFramesError(skipped, out)
     return result
+
+
+def run_preset_prep(
+    process: Callable[[Task, Mapping[str, Any]], list[dict[str, Any]]],
+    tasks: Sequence[Task],
+    out: str | Path,
+    conf: Any,
+    *,
+    seed: int,
+    root: Path,
+    dataset_name: str,
+    inputs: Mapping[str, Any],
+    extra_params: Mapping[str, Any] | None = None,
+    **run_options: Any,
+) -> PrepResult:
+    """:func:`run_prep` for a prep preset ``conf``: the parameters every task receives are the
+    preset's plus ``seed`` (and ``extra_params``); the pair files carry the preset's name and
+    parameters. ``run_options``: workers, num_shards, shard_index, overwrite, allow_skips."""
+    from ..conf import conf_to_dict
+    from .presets import preset_name
+
+    preset = conf_to_dict(conf)
+    name = preset_name(conf)
+    params = {**preset, **(extra_params or {}), "seed": int(seed), "preset": name,
+              "source_root": str(root)}
+    attrs = {"dataset": dataset_name, "preset": name, "preset_params": preset,
+             "seed": int(seed), "source_root": str(root)}
+    return run_prep(process, tasks, out, params, attrs,
+                    crop_hw={"train": conf.crop_hw, "test": conf.crop_hw}, inputs=inputs,
+                    compression=conf.compression, desc=f"prep {dataset_name}", **run_options)

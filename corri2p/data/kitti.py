@@ -16,7 +16,6 @@ from typing import Any
 
 import numpy as np
 
-from ..conf import conf_to_dict
 from ..errors import InputError
 from ..geometry import (
     in_image_mask,
@@ -26,9 +25,9 @@ from ..geometry import (
     transform_points,
 )
 from .cloud import estimate_normals, nearest_intensity, perturb_pair, sample_fixed, voxel_downsample
-from .engine import PrepResult, Task, run_prep
+from .engine import PrepResult, Task, run_preset_prep
 from .image import prepare_image, read_image
-from .presets import load_preset, preset_name
+from .presets import load_preset
 
 __all__ = [
     "TRAIN_SEQUENCES",
@@ -210,20 +209,11 @@ def prepare(
         num_shards, shard_index: split the frames for an array job; merge by a rerun without.
     """
     conf = load_preset(preset, overrides)
-    name = preset_name(conf)
     root = Path(root).resolve()
     tasks = list_tasks(root, sequences)
-    params = {**conf_to_dict(conf), "seed": int(seed),
-              "preset": name, "source_root": str(root)}
     inputs = {"root": str(root), "sequences": sorted({t.payload["seq"] for t in tasks}),
               "frames": len(tasks)}
-    attrs = {"dataset": dataset_name, "preset": name, "preset_params": conf_to_dict(conf),
-             "seed": int(seed), "source_root": str(root)}
-    return run_prep(
-        process_frame, tasks, out, params, attrs,
-        crop_hw={"train": conf.crop_hw, "test": conf.crop_hw},
+    return run_preset_prep(
+        process_frame, tasks, out, conf, seed=seed, root=root, dataset_name=dataset_name,
         inputs=inputs, workers=workers, num_shards=num_shards, shard_index=shard_index,
-        overwrite=overwrite, allow_skips=allow_skips, compression=conf.compression,
-        desc=f"prep {dataset_name}",
-    )
-
+        overwrite=overwrite, allow_skips=allow_skips)

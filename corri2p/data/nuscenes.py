@@ -29,9 +29,9 @@ from ..conf import conf_to_dict
 from ..errors import InputError
 from ..geometry import in_image_mask, project, rng_for, se3_from_Rt, se3_inverse, transform_points
 from .cloud import nearest_intensity, perturb_pair, sample_fixed, voxel_downsample
-from .engine import Filtered, PrepResult, Task, run_prep
+from .engine import Filtered, PrepResult, Task, run_preset_prep
 from .image import prepare_image, read_image
-from .presets import load_preset, preset_name
+from .presets import load_preset
 
 __all__ = ["VERSIONS", "load_nuscenes", "list_tasks", "read_sweep", "process_sample", "prepare"]
 
@@ -248,23 +248,14 @@ def prepare(
             v1.0-mini is split by the devkit's mini_train / mini_val scene lists.
     """
     conf = load_preset(preset, overrides)
-    params_conf = conf_to_dict(conf)
     root = Path(root).resolve()
     if not root.is_dir():
         raise InputError(root, "no such folder")
-    tasks, stats = list_tasks(root, versions, params_conf, seed)
+    tasks, stats = list_tasks(root, versions, conf_to_dict(conf), seed)
     if not tasks:
         raise InputError(root, f"no usable LiDAR sweeps in {', '.join(versions)} ({stats})")
-    name = preset_name(conf)
-    params = {**params_conf, "seed": int(seed), "preset": name, "source_root": str(root),
-              "versions": list(versions)}
-    attrs = {"dataset": dataset_name, "preset": name, "preset_params": params_conf,
-             "seed": int(seed), "source_root": str(root)}
-    return run_prep(
-        process_sample, tasks, out, params, attrs,
-        crop_hw={"train": conf.crop_hw, "test": conf.crop_hw},
+    return run_preset_prep(
+        process_sample, tasks, out, conf, seed=seed, root=root, dataset_name=dataset_name,
         inputs={"root": str(root), "versions": list(versions), **stats},
-        workers=workers, num_shards=num_shards, shard_index=shard_index,
-        overwrite=overwrite, allow_skips=allow_skips, compression=conf.compression,
-        desc=f"prep {dataset_name}",
-    )
+        extra_params={"versions": list(versions)}, workers=workers, num_shards=num_shards,
+        shard_index=shard_index, overwrite=overwrite, allow_skips=allow_skips)

@@ -74,47 +74,44 @@ def _accuracy_cols(s: Scores) -> dict[str, Any]:
     }
 
 
-def _table1(results: Sequence[MethodResult], protocol: dict[str, Any]) -> pd.DataFrame:
+def _accuracy_table(results: Sequence[MethodResult], protocol: dict[str, Any], group: str,
+                    lead: Any, sort: str | None = None) -> pd.DataFrame:
+    """Rows of registration accuracy for the methods of ``group``: ``lead(spec)`` gives the
+    leading columns; the paper's numbers come from ``spec.paper[dataset]`` (Table I) or
+    ``spec.paper[dataset][group]`` (the ablation tables)."""
     rows = []
     for r in results:
-        if "table1" not in r.spec.groups:
+        if group not in r.spec.groups:
             continue
-        paper = r.spec.paper.get(protocol["paper_key"])
-        rows.append({"method": r.spec.label, **_accuracy_cols(r.scores),
-                     "paper RTE (m)": _paper_pm(paper, "rte"),
-                     "paper RRE (deg)": _paper_pm(paper, "rre"),
-                     **_protocol(r, protocol)})
-    return pd.DataFrame(rows)
-
-
-def _table2(results: Sequence[MethodResult], protocol: dict[str, Any]) -> pd.DataFrame:
-    rows = []
-    for r in results:
-        if "table2" not in r.spec.groups:
-            continue
-        t = r.spec.table.get("table2", {})
-        paper = r.spec.paper.get(protocol["paper_key"], {}).get("table2")
-        rows.append({"IMG": t.get("img"), "PC": t.get("pc"), "method": r.spec.name,
-                     **_accuracy_cols(r.scores),
-                     "paper RTE (m)": _paper_pm(paper, "rte"),
-                     "paper RRE (deg)": _paper_pm(paper, "rre"), **_protocol(r, protocol)})
-    return pd.DataFrame(rows)
-
-
-def _table3(results: Sequence[MethodResult], protocol: dict[str, Any]) -> pd.DataFrame:
-    rows = []
-    for r in results:
-        if "table3" not in r.spec.groups:
-            continue
-        t = r.spec.table.get("table3", {})
-        paper = r.spec.paper.get(protocol["paper_key"], {}).get("table3")
-        rows.append({"# points": t.get("points"), "kNN k": t.get("k"),
-                     "paper # points": t.get("paper_points"), "method": r.spec.name,
-                     **_accuracy_cols(r.scores),
+        paper = r.spec.paper.get(protocol["paper_key"], {})
+        if group != "table1":
+            paper = paper.get(group, {})
+        rows.append({**lead(r.spec), **_accuracy_cols(r.scores),
                      "paper RTE (m)": _paper_pm(paper, "rte"),
                      "paper RRE (deg)": _paper_pm(paper, "rre"), **_protocol(r, protocol)})
     df = pd.DataFrame(rows)
-    return df.sort_values("# points") if len(df) else df
+    return df.sort_values(sort) if sort and len(df) else df
+
+
+def _table1(results: Sequence[MethodResult], protocol: dict[str, Any]) -> pd.DataFrame:
+    return _accuracy_table(results, protocol, "table1", lambda s: {"method": s.label})
+
+
+def _table2(results: Sequence[MethodResult], protocol: dict[str, Any]) -> pd.DataFrame:
+    def lead(s: MethodSpec) -> dict[str, Any]:
+        t = s.table.get("table2", {})
+        return {"IMG": t.get("img"), "PC": t.get("pc"), "method": s.name}
+
+    return _accuracy_table(results, protocol, "table2", lead)
+
+
+def _table3(results: Sequence[MethodResult], protocol: dict[str, Any]) -> pd.DataFrame:
+    def lead(s: MethodSpec) -> dict[str, Any]:
+        t = s.table.get("table3", {})
+        return {"# points": t.get("points"), "kNN k": t.get("k"),
+                "paper # points": t.get("paper_points"), "method": s.name}
+
+    return _accuracy_table(results, protocol, "table3", lead, sort="# points")
 
 
 def _table4(results: Sequence[MethodResult], protocol: dict[str, Any]) -> pd.DataFrame:
