@@ -152,7 +152,10 @@ def scale_intrinsics(K: np.ndarray, sx: float, sy: float | None = None) -> np.nd
 
 
 def crop_intrinsics(K: np.ndarray, dx: float, dy: float) -> np.ndarray:
-    """Intrinsics of the crop whose top-left pixel is (dx, dy): ``cx' = cx - dx``, ``cy' = cy - dy``."""
+    """Intrinsics of the crop whose top-left pixel is (dx, dy).
+
+    ``cx' = cx - dx``, ``cy' = cy - dy``.
+    """
     K = np.array(K, dtype=np.float64, copy=True)
     K[..., 0, 2] -= dx
     K[..., 1, 2] -= dy

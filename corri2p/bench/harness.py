@@ -110,7 +110,7 @@ class _Stage:
 
 def run_benchmark(conf: BenchConf) -> Path:
     """Run the whole job of ``conf``; return the leaderboards folder."""
-    from ..eval.leaderboards import MethodResult, write_leaderboards
+    from ..eval.leaderboards import MethodResult, write_leaderboards, write_root_index
     from ..eval.predictions import read_predictions
     from ..eval.score import score_predictions
     from ..methods import network_train_conf, predict, select
@@ -200,6 +200,8 @@ def run_benchmark(conf: BenchConf) -> Path:
     }
     lb = Path(conf.leaderboards) if conf.leaderboards else leaderboards_dir() / conf.dataset
     write_leaderboards(results, lb, protocol, test_file)
+    if not conf.leaderboards:
+        write_root_index(lb.parent)
     (lb / "run.json").write_text(json.dumps({
         "methods": [r.spec.name for r in results], "profile": conf.profile,
         "data": str(data), "seconds": round(time.perf_counter() - t0, 1),

@@ -18,7 +18,7 @@ import pandas as pd
 from ..methods.spec import MethodSpec
 from .score import Scores
 
-__all__ = ["MethodResult", "write_leaderboards", "TABLES"]
+__all__ = ["MethodResult", "write_leaderboards", "write_root_index", "TABLES"]
 
 TABLES = {
     "table1_registration": "Table I: registration accuracy",
@@ -289,4 +289,52 @@ def write_leaderboards(results: Sequence[MethodResult], out: str | Path,
     summary = {r.spec.name: {"label": r.spec.label, **r.scores.summary} for r in results}
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     written.append(out / "summary.json")
+    written.append(_write_index(out, written, protocol, results))
     return written
+
+
+FIGURES = {
+    "fig6_registration_recall.png": "Fig. 6: registration recall over RTE / RRE thresholds",
+    "fig7_matching_recall.png": "Fig. 7a: feature-matching recall over τ1 / τ2",
+    "fig8_error_histograms.png": "Fig. 8: RTE / RRE histograms",
+    "fig9_overlap_examples.png": "Fig. 9: overlap detection on test pairs",
+    "fig10_correspondences.png": "Fig. 10: 2D-3D correspondences on test pairs",
+}
+
+
+def _write_index(out: Path, written: list[Path], protocol: dict[str, Any],
+                 results: Sequence[MethodResult]) -> Path:
+    names = {p.name for p in written}
+    lines = [f"# Leaderboards: {protocol['dataset']} (profile `{protocol['profile']}`)", "",
+             f"Protocol: perturbation {protocol['perturbation']}; image {protocol['image']}; "
+             f"{protocol['points']} points per cloud. Methods: "
+             + ", ".join(f"`{r.spec.name}`" for r in results) + ".", "", "## Tables", ""]
+    for name, title in TABLES.items():
+        if f"{name}.md" in names:
+            lines.append(f"- [{title}]({name}.md) ([CSV]({name}.csv))")
+    lines += ["", "## Figures", ""]
+    for name, title in FIGURES.items():
+        if name in names:
+            lines.append(f"- [{title}]({name})")
+    lines += ["", "## Per pair", "",
+              "One CSV per method in [per_pair/](per_pair/): RTE, RRE, geodesic RRE, success "
+              "flags, timings and overlap / matching scores of every test pair.", ""]
+    path = out / "README.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def write_root_index(root: Path) -> Path:
+    """``leaderboards/README.md``: one line per dataset folder and the perf tables."""
+    lines = ["# Leaderboards", "",
+             "Written by `python benchmark/run.py` (tables and figures of the CorrI2P paper per "
+             "dataset) and `python benchmark/perf.py` (speed and size benchmarks).", ""]
+    for d in sorted(p for p in root.iterdir() if p.is_dir()):
+        if (d / "README.md").exists() and d.name != "perf":
+            lines.append(f"- [{d.name}]({d.name}/README.md)")
+    perf = root / "perf"
+    if perf.is_dir():
+        lines += ["", "## Performance", ""]
+        lines += [f"- [{p.stem}](perf/{p.name})" for p in sorted(perf.glob("*.md"))]
+    (root / "README.md").write_text("\n".join(lines) + "\n")
+    return root / "README.md"

@@ -131,7 +131,8 @@ def validate_deepi2p(model: torch.nn.Module, loader: Any, device: torch.device,
 
 
 def register() -> None:
-    """Register ``deepi2p`` (loss and validation) with the trainer; idempotent."""
+    """Register the ``deepi2p`` model and its trainer method (loss, validation); idempotent."""
+    from ..models import deepi2p as _model  # noqa: F401  (registers the model)
     from ..train.trainer import METHODS, register_method
 
     if "deepi2p" not in METHODS:

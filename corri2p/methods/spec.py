@@ -26,6 +26,9 @@ class MethodSpec:
         table: per-table row keys, e.g. ``{"table2": {"img": "Random", "pc": "Score"}}``.
         paper: the paper's numbers for it, per dataset, e.g.
             ``{"kitti": {"rte": (0.74, 0.65), "rre": (2.07, 1.64)}}``.
+        score_network: key of a second trained network whose overlap scores replace those of
+            ``network`` (the Score samplers of Table II, whose descriptors come from the
+            network trained with the descriptor loss only); "" when none.
     """
 
     name: str
@@ -36,3 +39,9 @@ class MethodSpec:
     groups: tuple[str, ...] = ()
     table: dict[str, dict[str, Any]] = field(default_factory=dict)
     paper: dict[str, dict[str, Any]] = field(default_factory=dict)
+    score_network: str = ""
+
+    @property
+    def networks(self) -> tuple[str, ...]:
+        """Every network key this method needs trained (``network`` first)."""
+        return (self.network, self.score_network) if self.score_network else (self.network,)

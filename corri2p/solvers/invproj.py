@@ -143,16 +143,21 @@ def batched_lm(cost: FrustumCost, X0: np.ndarray, lo: np.ndarray, hi: np.ndarray
         g = np.zeros((nb, P))
         for _, b, _, r, J in cost.jacobian_blocks(cache):
             w = 1.0 / (1.0 + (r * r).sum(axis=1))
-            Jr = np.einsum("ak,akp->ap", r, J) * w[:, None]
-            JJ = np.einsum("akp,akq->apq", J, J) * w[:, None, None]
+            k = r.shape[1]
+            Jw = (J * np.sqrt(w)[:, None, None]).reshape(-1, P)  # (A k, P), rows grouped by b
+            rw = (r * np.sqrt(w)[:, None]).reshape(-1)
             ub, start = np.unique(b, return_index=True)  # b is sorted (row-major nonzero)
-            g[ub] += np.add.reduceat(Jr, start, axis=0)
-            H[ub] += np.add.reduceat(JJ, start, axis=0)
+            g[ub] += np.add.reduceat(Jw * rw[:, None], k * start, axis=0)
+            bounds = np.r_[k * start, len(Jw)]
+            for i, bi in enumerate(ub):
+                Jb = Jw[bounds[i]:bounds[i + 1]]
+                H[bi] += Jb.T @ Jb
         return H, g
 
     def evaluate(Xa):
         s_in, s_out, cache = cost.residuals(Xa)
-        c = 0.5 * (np.log1p(s_in).sum(axis=1) + np.log1p(s_out).sum(axis=1))
+        c = 0.5 * (np.log1p(s_in).sum(axis=1, dtype=np.float64)
+                   + np.log1p(s_out).sum(axis=1, dtype=np.float64))
         return c, cache
 
     C, cache0 = evaluate(X)
@@ -204,18 +209,75 @@ def batched_lm(cost: FrustumCost, X0: np.ndarray, lo: np.ndarray, hi: np.ndarray
     return X, C, it
 
 
-class InverseProjection(PoseSolver):
-    """Fast inverse projection: all restarts in one :func:`batched_lm`, coarse to fine.
+def _subset(cost: FrustumCost, n_points: int | None, perm_in: np.ndarray,
+            perm_out: np.ndarray, dtype: type = np.float32) -> FrustumCost:
+    """The cost on the first ``n_points`` points of fixed permutations (same in/out proportion);
+    nested: a smaller subset is part of a larger one (None or too many: all points), with
+    residuals in ``dtype``."""
+    n_all = len(perm_in) + len(perm_out)
+    if n_points is None or n_points >= n_all:
+        perm_in, perm_out = slice(None), slice(None)
+        ni, no = None, None
+    else:
+        ni = min(len(perm_in), max(1, int(round(n_points * len(perm_in) / n_all))))
+        no = min(len(perm_out), max(0, int(n_points) - ni))
+    return FrustumCost(cost.points_in[perm_in][:ni], cost.points_out[perm_out][:no], cost.K,
+                       cost.width, cost.height, cost.mode, dtype=dtype)
 
-    Stage 1 runs every restart on ``coarse_points`` random points (same in/out proportion;
-    None: skip), stage 2 refines the ``refine_top`` lowest-cost distinct stage-1 solutions on
-    all points (None: all restarts) until convergence; the lowest full-set cost wins.
+
+def _distinct_best(X: np.ndarray, C: np.ndarray, k: int | None, tol: float = 1e-4) -> np.ndarray:
+    """Indices of the ``k`` lowest-cost rows of X that differ by more than ``tol`` (None: all)."""
+    order = np.argsort(np.where(np.isfinite(C), C, np.inf), kind="stable")
+    if k is None:
+        return order
+    keep: list[int] = []
+    for i in order:
+        if all(np.abs(X[i] - X[j]).max() > tol for j in keep):
+            keep.append(int(i))
+        if len(keep) == int(k):
+            break
+    return np.array(keep, dtype=int)
+
+
+def _perturbations(X: np.ndarray, steps: tuple[float, ...], mode: str,
+                   diagonal: bool = True) -> np.ndarray:
+    """Starts around each row of X: moves of +-step along yaw (in units of 10 deg), t_x and
+    t_z (in m), one axis at a time and (``diagonal``) along the 4 diagonals of each pair of
+    these axes. (len(X) * len(steps) * (6 + 12 diagonal), P)."""
+    P = X.shape[1]
+    axes = np.array([1 if mode == "3d" else 0, P - 3, P - 1])
+    scale = np.array([np.radians(10.0), 1.0, 1.0])
+    dirs = [np.eye(3)[i] * sg for i in range(3) for sg in (-1.0, 1.0)]
+    if diagonal:
+        dirs += [(np.eye(3)[i] * si + np.eye(3)[j] * sj) for i in range(3) for j in range(i + 1, 3)
+                 for si in (-1.0, 1.0) for sj in (-1.0, 1.0)]
+    D = np.array(dirs) * scale  # (nd, 3)
+    moves = np.zeros((len(steps) * len(D), P))
+    moves[:, axes] = (np.asarray(steps)[:, None, None] * D[None]).reshape(-1, 3)
+    return (X[:, None, :] + moves[None]).reshape(-1, P)
+
+
+class InverseProjection(PoseSolver):
+    """Fast inverse projection: all restarts at once in :func:`batched_lm`, coarse to fine.
+
+    ``levels`` is a sequence of ``(points, keep, iterations)``: each level keeps the ``keep``
+    lowest-cost distinct solutions of the previous one (None: all) and runs ``iterations`` of
+    batched LM on ``points`` random points (nested subsets with the in/out proportion of the
+    problem; None: all points). After the level with index ``polish_level``, the
+    ``polish_top`` best solutions are perturbed by +-``polish_steps`` (x 10 deg in yaw, x 1 m in
+    t_x and t_z) and the perturbed starts join the candidates (a local basin-hopping step that
+    the reference does not have). The iterations evaluate residuals in ``dtype`` (float32:
+    twice the speed); the returned cost is the exact float64 cost on all points, and the
+    lowest one wins.
     """
 
     kind = "classification"
     mode = "2d"
-    default_conf = {**_COMMON, "coarse_points": 1024, "coarse_iterations": 30,
-                    "refine_top": 4, "alphas": (1.0, 3.0, 9.0)}
+    default_conf = {**_COMMON,
+                    "levels": ((1024, None, 20), (4096, 6, 100), (None, 1, 500)),
+                    "polish_level": 1, "polish_top": 1, "polish_steps": (0.05, 0.2),
+                    "polish_rounds": 2, "polish_diagonal": True, "polish_iterations": 10,
+                    "alphas": (1.0, 3.0, 9.0), "dtype": "float32"}
 
     def _solve(self, problem: ClassificationProblem) -> PoseResult:
         c = self.conf
@@ -226,32 +288,33 @@ class InverseProjection(PoseSolver):
         X = restart_params(yaw0, self.mode, c)
         lo, hi = _bounds(cost.n_params, c)
         alphas = tuple(c["alphas"])
-        n_all = len(cost.points_in) + len(cost.points_out)
-        iters = 0
-        if c["coarse_points"] is not None and n_all > c["coarse_points"]:
-            rng = np.random.default_rng([int(c["seed"]), 1])
-            frac = c["coarse_points"] / n_all
-            ni = max(1, int(round(frac * len(cost.points_in))))
-            no = max(0, int(c["coarse_points"]) - ni)
-            sub = FrustumCost(
-                cost.points_in[rng.choice(len(cost.points_in), ni, replace=False)],
-                cost.points_out[rng.choice(len(cost.points_out), min(no, len(cost.points_out)),
-                                           replace=False)],
-                cost.K, cost.width, cost.height, cost.mode)
-            X, C1, it1 = batched_lm(sub, X, lo, hi, int(c["coarse_iterations"]), ftol=1e-6,
-                                    alphas=alphas)
-            iters += it1
-            if c["refine_top"] is not None:
-                order = np.argsort(np.where(np.isfinite(C1), C1, np.inf), kind="stable")
-                keep: list[int] = []
-                for k in order:
-                    if all(np.abs(X[k] - X[j]).max() > 1e-4 for j in keep):
-                        keep.append(int(k))
-                    if len(keep) == int(c["refine_top"]):
+        rng = np.random.default_rng([int(c["seed"]), 1])
+        perm_in = rng.permutation(len(cost.points_in))
+        perm_out = rng.permutation(len(cost.points_out))
+        iters, C = 0, None
+        dtype = np.dtype(c["dtype"]).type
+        levels = list(c["levels"])
+        for li, (n_pts, keep, n_it) in enumerate(levels):
+            sub = _subset(cost, n_pts, perm_in, perm_out, dtype)
+            if C is not None:
+                X = X[_distinct_best(X, C, keep)]
+            final = li == len(levels) - 1
+            X, C, it = batched_lm(sub, X, lo, hi, int(n_it), ftol=1e-8 if final else 1e-6,
+                                  alphas=alphas)
+            iters += it
+            if li == c["polish_level"] and c["polish_top"] and not final:
+                for _ in range(int(c["polish_rounds"])):
+                    best = C.min()
+                    top = X[_distinct_best(X, C, int(c["polish_top"]))]
+                    starts = _perturbations(top, tuple(c["polish_steps"]), self.mode,
+                                            bool(c["polish_diagonal"]))
+                    Xp, Cp, it = batched_lm(sub, starts, lo, hi, int(c["polish_iterations"]),
+                                            ftol=1e-6, alphas=alphas)
+                    iters += it
+                    X, C = np.vstack([X, Xp]), np.r_[C, Cp]
+                    if not C.min() < best - 1e-9 * abs(best):
                         break
-                X = X[keep]
-        X, C, it2 = batched_lm(cost, X, lo, hi, int(c["max_iterations"]), alphas=alphas)
-        iters += it2
+        C = cost.cost(X)  # the exact (float64, all points) cost of the final candidates
         k = int(np.argmin(np.where(np.isfinite(C), C, np.inf)))
         return _result(cost, X[k], C[k], iters, self.mode, {"restart_costs": C, "yaw0": yaw0})
 

@@ -98,10 +98,17 @@ class FrustumCost:
     height: int
     mode: str = "2d"  # "2d" (4 params) or "3d" (6 params)
     z_weight: float = 100.0
+    dtype: type = np.float64  # of the residuals (float32 in the fast solver's iterations)
 
     def __post_init__(self):
         if self.mode not in ("2d", "3d"):
             raise ValueError(f"mode must be '2d' or '3d', got {self.mode!r}")
+        if not np.allclose(self.K[2], [0.0, 0.0, 1.0]):
+            raise ValueError("K must have last row (0, 0, 1)")
+        self._Xh_in = np.ascontiguousarray(np.c_[self.points_in, np.ones(len(self.points_in))].T,
+                                           dtype=self.dtype)
+        self._Xh_out = np.ascontiguousarray(
+            np.c_[self.points_out, np.ones(len(self.points_out))].T, dtype=self.dtype)
         self.lo = np.array([-0.5, -0.5])
         self.hi = np.array([self.width - 0.5, self.height - 0.5])
 
@@ -114,25 +121,17 @@ class FrustumCost:
             return rotation_about_y(x[:, 0]), None
         return rodrigues(x[:, :3])
 
-    def _project(self, X: np.ndarray, R: np.ndarray, t: np.ndarray):
-        """(z, u, v), each (B, N), by explicit broadcasting; zero rotation terms skipped."""
-        K = self.K
-        cols = []
-        for k in range(3):
-            acc = None
-            for j in range(3):
-                r = R[:, k, j, None]
-                if self.mode == "2d" and not np.any(r):
-                    continue
-                term = X[None, :, j] if self.mode == "2d" and np.all(r == 1) else r * X[None, :, j]
-                acc = term + t[:, k, None] if acc is None else acc + term
-            cols.append(acc)
-        px, py, pz = cols
+    def _project(self, Xh: np.ndarray, R: np.ndarray, t: np.ndarray):
+        """(z, u, v), each (B, N), of the homogeneous points ``Xh`` (4, N) in ``self.dtype``:
+        one matrix product ``(K [R | t]) Xh`` for the whole batch."""
+        M = np.einsum("ij,bjk->bik", self.K, np.concatenate([R, t[:, :, None]], axis=2))
+        B, N = len(R), Xh.shape[1]
+        Q = (M.reshape(3 * B, 4).astype(self.dtype) @ Xh).reshape(B, 3, N)
+        pz = Q[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             iz = 1.0 / pz
-            upx = K[0, 0] * px + K[0, 1] * py if K[0, 1] else K[0, 0] * px
-            u = upx * iz + K[0, 2]
-            v = K[1, 1] * py * iz + K[1, 2]
+            u = Q[:, 0] * iz
+            v = Q[:, 1] * iz
         return pz, u, v
 
     def residuals(self, x: np.ndarray):
@@ -141,21 +140,28 @@ class FrustumCost:
         R, Jl = self._rot(x)
         t = x[:, -3:]
         lo, hi = self.lo, self.hi
-        zi, ui, vi = self._project(self.points_in, R, t)
+        zi, ui, vi = self._project(self._Xh_in, R, t)
+        c, h = (lo + hi) / 2, (hi - lo) / 2
         with np.errstate(invalid="ignore"):
-            ru = np.maximum(lo[0] - ui, 0) + np.maximum(ui - hi[0], 0)
-            rv = np.maximum(lo[1] - vi, 0) + np.maximum(vi - hi[1], 0)
-        rz = np.maximum(-zi, 0) * self.z_weight
+            # max(lo - u, 0) + max(u - hi, 0) == max(|u - c| - h, 0) for lo < hi
+            ru = np.abs(ui - c[0])
+            ru -= h[0]
+            np.maximum(ru, 0, out=ru)
+            rv = np.abs(vi - c[1])
+            rv -= h[1]
+            np.maximum(rv, 0, out=rv)
+        rz = np.maximum(-zi, 0)
+        rz *= self.z_weight
         s_in = ru * ru
         s_in += rv * rv
         s_in += rz * rz
-        zo, uo, vo = self._project(self.points_out, R, t)
-        c, h = (lo + hi) / 2, (hi - lo) / 2
+        zo, uo, vo = self._project(self._Xh_out, R, t)
         with np.errstate(invalid="ignore"):
             du = h[0] - np.abs(uo - c[0])
             dv = h[1] - np.abs(vo - c[1])
             ind = (du > 0) & (dv > 0) & (zo > 0)
-        ro = (du + dv) * ind
+        du += dv
+        ro = np.where(ind, du, 0)
         cache = dict(R=R, Jl=Jl, x=x, inside=(ui, vi, zi, ru, rv, rz), outside=(uo, vo, ro, ind))
         s_in[~np.isfinite(s_in)] = np.inf
         return s_in, ro * ro, cache
@@ -170,7 +176,8 @@ class FrustumCost:
     def cost(self, x: np.ndarray) -> np.ndarray:
         """(B,) ``1/2 sum log(1 + s)`` over all blocks."""
         s_in, s_out, _ = self.residuals(x)
-        return 0.5 * (np.log1p(s_in).sum(axis=1) + np.log1p(s_out).sum(axis=1))
+        return 0.5 * (np.log1p(s_in).sum(axis=1, dtype=np.float64)
+                      + np.log1p(s_out).sum(axis=1, dtype=np.float64))
 
     def _gather(self, X_set, b, n, cache):
         """Camera-frame points p (A, 3), rotated points q = R X (A, 3) at entries (b, n)."""

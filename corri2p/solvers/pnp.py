@@ -19,7 +19,8 @@ from corri2p.solvers.base import (
 )
 
 __all__ = [
-    "EPnPRansacPaper", "OpenCVUsac", "OpenCVUsacMsac", "PoseLibLORansac", "refine_gauss_newton",
+    "EPnPRansacPaper", "OpenCVUsac", "OpenCVUsacMsac", "PoseLibLORansac", "SubsampledLORansac",
+    "refine_gauss_newton",
     "reprojection_inliers",
 ]
 
@@ -39,44 +40,45 @@ def _T_from_rvec(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
 
 
 def refine_gauss_newton(problem: CorrespondenceProblem, T_cam_pc: np.ndarray,
-                        mask: np.ndarray, iterations: int = 4) -> np.ndarray:
+                        mask: np.ndarray, iterations: int = 4, step_tol: float = 1e-6
+                        ) -> np.ndarray:
     """Least-squares reprojection refinement of ``T_cam_pc`` on the correspondences ``mask``.
 
     Gauss-Newton on a left perturbation ``T <- [Rodrigues(w) | v] T``; per point
-    ``J = d pi / d p  [-[p]_x | I]`` with ``p = R X + t`` (2x6); stops early when the step is
-    below 1e-8. Returns the refined (4, 4) T_cam_pc.
+    ``J = d pi / d p  [-[p]_x | I]`` with ``p = R X + t`` (2x6); stops early when the step
+    (|w| rad + |v| m) is below ``step_tol``. Returns the refined (4, 4) T_cam_pc.
     """
     K = problem.K
-    fx, fy = K[0, 0], K[1, 1]
+    fx, fy, s_, cx, cy = K[0, 0], K[1, 1], K[0, 1], K[0, 2], K[1, 2]
     X, uv = problem.xyz[mask], problem.uv[mask]
     T = np.array(T_cam_pc, dtype=np.float64)
+    n = len(X)
+    J = np.empty((2 * n, 6))
     for _ in range(iterations):
         p = X @ T[:3, :3].T + T[:3, 3]
-        z = p[:, 2]
+        x, y, z = p[:, 0], p[:, 1], p[:, 2]
         if np.any(z <= 1e-9):
             break
         iz = 1.0 / z
-        u = fx * p[:, 0] * iz + K[0, 1] * p[:, 1] * iz + K[0, 2]
-        v = fy * p[:, 1] * iz + K[1, 2]
-        r = np.concatenate([u - uv[:, 0], v - uv[:, 1]])
-        n = len(z)
-        Jp = np.zeros((2 * n, 3))
-        Jp[:n, 0] = fx * iz
-        Jp[:n, 1] = K[0, 1] * iz
-        Jp[:n, 2] = -(fx * p[:, 0] + K[0, 1] * p[:, 1]) * iz * iz
-        Jp[n:, 1] = fy * iz
-        Jp[n:, 2] = -fy * p[:, 1] * iz * iz
-        pp = np.concatenate([p, p])
-        J = np.empty((2 * n, 6))
-        J[:, 0:3] = np.cross(pp, Jp)  # (-[p]_x)^T-applied: d/dw of (w x p) . Jp = (p x Jp) . w
-        J[:, 3:6] = Jp
+        r = np.concatenate([(fx * x + s_ * y) * iz + cx - uv[:, 0], fy * y * iz + cy - uv[:, 1]])
+        # rows of d pi / d p: a = (fx, s, -(fx x + s y)/z) / z, b = (0, fy, -fy y / z) / z
+        a0, a1, a2 = fx * iz, s_ * iz, -(fx * x + s_ * y) * iz * iz
+        b1, b2 = fy * iz, -fy * y * iz * iz
+        # d/dw of (w x p) . g = (p x g) . w
+        J[:n, 0] = y * a2 - z * a1
+        J[:n, 1] = z * a0 - x * a2
+        J[:n, 2] = x * a1 - y * a0
+        J[:n, 3], J[:n, 4], J[:n, 5] = a0, a1, a2
+        J[n:, 0] = y * b2 - z * b1
+        J[n:, 1] = -x * b2
+        J[n:, 2] = x * b1
+        J[n:, 3], J[n:, 4], J[n:, 5] = 0.0, b1, b2
         try:
             xi = np.linalg.solve(J.T @ J, -(J.T @ r))
         except np.linalg.LinAlgError:
             break
-        dT = se3_from_Rt(cv2.Rodrigues(xi[:3].reshape(3, 1))[0], xi[3:])
-        T = dT @ T
-        if np.linalg.norm(xi) < 1e-8:
+        T = se3_from_Rt(cv2.Rodrigues(xi[:3].reshape(3, 1))[0], xi[3:]) @ T
+        if np.abs(xi).sum() < step_tol:
             break
     return T
 
@@ -235,7 +237,8 @@ class PoseLibLORansac(PoseSolver):
     default_conf = {"threshold": 1.0, "success_prob": 0.99, "min_iterations": 50,
                     "max_iterations": 10000, "dyn_num_trials_mult": 1.0, "seed": 0,
                     "refine": "none",
-                    "bundle_loss": "CAUCHY", "bundle_iterations": 25}
+                    "bundle_loss": "CAUCHY", "bundle_iterations": 25,
+                    "max_points": None, "refine_max_points": None}
 
     def _solve(self, p: CorrespondenceProblem) -> PoseResult:
         import poselib
@@ -243,6 +246,11 @@ class PoseLibLORansac(PoseSolver):
         c = self.conf
         if p.n < 4:
             return PoseResult.failure("fewer than 4 correspondences")
+        full = p
+        if c["max_points"] is not None and p.n > c["max_points"]:
+            pick = np.random.default_rng(c["seed"]).choice(p.n, int(c["max_points"]),
+                                                           replace=False)
+            p = CorrespondenceProblem(p.uv[pick], p.xyz[pick], p.K)
         K = p.K
         camera = {"model": "PINHOLE", "width": 0, "height": 0,
                   "params": [K[0, 0], K[1, 1], K[0, 2], K[1, 2]]}
@@ -259,9 +267,55 @@ class PoseLibLORansac(PoseSolver):
             return PoseResult.failure("LO-RANSAC found no model",
                                       iterations=int(info.get("iterations", 0)))
         rvec = cv2.Rodrigues(np.asarray(pose.R))[0]
-        return _finish(p, rvec, np.asarray(pose.t), c["threshold"], c["refine"],
+        # PoseLib's bundle adjustment already refined on all inliers when nothing was dropped
+        refine = c["refine"] if p is not full else "none"
+        return _finish(full, rvec, np.asarray(pose.t), c["threshold"], refine,
                        int(info.get("iterations", 0)),
-                       {"ransac_inliers": int(info.get("num_inliers", 0))})
+                       {"ransac_inliers": int(info.get("num_inliers", 0))},
+                       c["refine_max_points"], c["seed"])
 
 
-register_alias("pnp_default", "opencv_usac_msac")
+@register_solver("lo_ransac_subsampled")
+class SubsampledLORansac(PoseLibLORansac):
+    """The default, a two-stage hybrid picked by the inlier ratio it finds.
+
+    Stage 1: PoseLib P3P LO-RANSAC (with its Cauchy bundle refinement) on at most
+    ``max_points`` random correspondences and at most ``max_iterations`` iterations (enough
+    for 99% confidence down to ~10% inliers), then a Gauss-Newton refinement on at most
+    ``refine_max_points`` random inliers of the full set and the inlier mask over all
+    correspondences. Scoring on a small subsample keeps the cost per hypothesis constant in
+    the number of correspondences. Stage 2, only when stage 1's inlier ratio over all
+    correspondences is below ``fallback_ratio`` (harder than ~90% outliers, or a failed stage
+    1): :class:`OpenCVUsacMsac` with its defaults (2,000-point subsample, 10,000 iterations),
+    whose larger subsample keeps enough inliers at 95% outliers; the result with more inliers
+    wins. Without ``poselib`` only stage 2 runs.
+    """
+
+    default_conf = {**PoseLibLORansac.default_conf, "min_iterations": 10,
+                    "max_iterations": 5000, "max_points": 250, "refine": "gn",
+                    "refine_max_points": 1000, "fallback_ratio": 0.07}
+
+    def _fallback(self, p: CorrespondenceProblem) -> PoseResult:
+        c = self.conf
+        return OpenCVUsacMsac(threshold=c["threshold"], confidence=c["success_prob"],
+                              seed=c["seed"])._solve(p)
+
+    def _solve(self, p: CorrespondenceProblem) -> PoseResult:
+        try:
+            import poselib  # noqa: F401
+        except ImportError:
+            res = self._fallback(p)
+            res.info["stage"] = "usac_fallback"
+            return res
+        res = super()._solve(p)
+        res.info["stage"] = "poselib"
+        if p.n >= 4 and res.num_inliers < self.conf["fallback_ratio"] * p.n:
+            res2 = self._fallback(p)
+            res2.iterations += res.iterations
+            res2.info["stage"] = "usac_fallback"
+            if not res.success or (res2.success and res2.num_inliers >= res.num_inliers):
+                return res2
+        return res
+
+
+register_alias("pnp_default", "lo_ransac_subsampled")

@@ -1,0 +1,278 @@
+"""Pass one for a registered method: run its network(s) on the test pairs and write a
+predictions file (``corri2p.eval.predictions``) that ``corri2p.eval.score`` scores.
+
+Points: the network sees the test pair's points subsampled to its training ``num_points``
+(``PairDataset(train=False)``, the seeded ``subsample`` draw). Predictions refer to the stored
+points of the test file: ``corr_point_index`` indexes them, and ``pc_overlap`` gives each stored
+point the flag of its nearest point seen by the network (identical when it saw every point).
+
+Model statistics (file attributes): ``num_params``; ``size_mb``, the float32 size of parameters
+and buffers in MiB (2^20 bytes); ``gflops``, ``torch.utils.flop_counter.FlopCounterMode`` on one
+test item at batch 1 (it counts 2 FLOPs per multiply-add); ``peak_memory_mb`` of that forward
+pass: ``torch.cuda.max_memory_allocated`` above the memory held before it on a GPU; on the CPU
+the peak of the live tensor storages allocated during the pass, tracked by a
+``TorchDispatchMode`` (activations; weights and inputs are not counted, nor allocator overhead
+and scratch memory inside an operator).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import weakref
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils._python_dispatch import TorchDispatchMode
+from tqdm import tqdm
+
+from ..data.pairs import PairDataset
+from ..errors import Corri2pError, InputError
+from ..eval.predictions import write_predictions
+from ..geometry import pair_seed, rng_for
+from ..losses import overlap_ground_truth
+from ..models import build_model
+from .pipelines import run_pipeline
+from .spec import MethodSpec
+
+__all__ = ["load_network", "model_stats", "predict", "subsample_index"]
+
+
+def load_network(path: str | Path, device: str | torch.device = "cpu"
+                 ) -> tuple[torch.nn.Module, dict[str, Any]]:
+    """A trained network from a run folder (``model.pt``, else ``checkpoint.pt``) or a
+    checkpoint file, in eval mode on ``device``, and its training config (a dict; ``{}``
+    when the folder has no ``conf.yaml`` and the checkpoint no ``conf``)."""
+    from omegaconf import OmegaConf
+
+    path = Path(path)
+    conf: dict[str, Any] = {}
+    if path.is_dir():
+        if (path / "conf.yaml").is_file():
+            conf = OmegaConf.to_container(OmegaConf.load(path / "conf.yaml"), resolve=True)
+        path = path / "model.pt" if (path / "model.pt").is_file() else path / "checkpoint.pt"
+    if not path.is_file():
+        raise InputError(path, "no trained network (model.pt or checkpoint.pt)")
+    ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    if "model_conf" not in ckpt or "model" not in ckpt:
+        raise InputError(path, "not a corri2p checkpoint (no model / model_conf)")
+    conf = conf or dict(ckpt.get("conf", {}))
+    from . import deepi2p_loss
+
+    deepi2p_loss.register()
+    model = build_model(OmegaConf.create(ckpt["model_conf"]))
+    model.load_state_dict(ckpt["model"])
+    return model.to(device).eval(), conf
+
+
+def subsample_index(stored_n: int, num_points: int, seed: int, pair_id: str) -> np.ndarray:
+    """The stored-point indices ``PairDataset(train=False, num_points, seed)`` keeps."""
+    if num_points >= stored_n:
+        return np.arange(stored_n)
+    return np.sort(rng_for(seed, pair_id, "subsample").choice(stored_n, num_points,
+                                                              replace=False))
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+class _TensorMemory(TorchDispatchMode):
+    """Live bytes of the tensor storages created inside the mode (by data pointer; a storage
+    is freed when the last tensor created on it is), and their peak."""
+
+    def __init__(self):
+        super().__init__()
+        self.live = self.peak = 0
+        self.refs: dict[int, list[int]] = {}  # data_ptr -> [tensor count, bytes]
+
+    def _release(self, key: int) -> None:
+        ref = self.refs[key]
+        ref[0] -= 1
+        if ref[0] == 0:
+            self.live -= ref[1]
+            del self.refs[key]
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        out = func(*args, **(kwargs or {}))
+        seen = {id(a) for a in torch.utils._pytree.tree_leaves((args, kwargs))}
+        for t in torch.utils._pytree.tree_leaves(out):
+            if not torch.is_tensor(t) or id(t) in seen or t.device.type != "cpu":
+                continue
+            st = t.untyped_storage()
+            key = st.data_ptr()
+            if key == 0:
+                continue
+            if key not in self.refs:
+                self.refs[key] = [0, st.nbytes()]
+                self.live += st.nbytes()
+                self.peak = max(self.peak, self.live)
+            self.refs[key][0] += 1
+            weakref.finalize(t, self._release, key)
+        return out
+
+
+def _cpu_peak_mb(model: torch.nn.Module, batch: dict, gen_seed: int) -> float:
+    """Peak of the tensor memory allocated during one forward pass (inputs and weights not
+    counted), MiB."""
+    mode = _TensorMemory()
+    with mode:
+        model(batch, generator=torch.Generator().manual_seed(gen_seed))
+    return mode.peak / 2**20
+
+
+@torch.no_grad()
+def model_stats(model: torch.nn.Module, batch: dict, device: torch.device,
+                gen_seed: int = 0) -> dict[str, float]:
+    """``num_params``, ``size_mb``, ``gflops``, ``peak_memory_mb`` of one forward pass on
+    ``batch`` (see module doc)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    n_params = sum(p.numel() for p in model.parameters())
+    n_buffers = sum(b.numel() for b in model.buffers())
+    fc = FlopCounterMode(display=False)
+    with fc:
+        model(batch, generator=torch.Generator().manual_seed(gen_seed))
+    if device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats(device)
+        base = torch.cuda.memory_allocated(device)
+        model(batch, generator=torch.Generator().manual_seed(gen_seed))
+        _sync(device)
+        peak = (torch.cuda.max_memory_allocated(device) - base) / 2**20
+    else:
+        peak = _cpu_peak_mb(model, batch, gen_seed)
+    return {"num_params": int(n_params), "size_mb": 4.0 * (n_params + n_buffers) / 2**20,
+            "gflops": fc.get_total_flops() / 1e9, "peak_memory_mb": float(peak)}
+
+
+def _runs_by_key(spec: MethodSpec, runs: str | Path | Mapping[str, Any]) -> dict[str, Path]:
+    if isinstance(runs, Mapping):
+        missing = [k for k in spec.networks if k not in runs]
+        if missing:
+            raise Corri2pError(f"method {spec.name}: no trained network for {missing}")
+        return {k: Path(runs[k]) for k in spec.networks}
+    if len(spec.networks) > 1:
+        raise Corri2pError(f"method {spec.name} needs the networks {spec.networks}: pass a "
+                           "mapping {network key: run folder}")
+    return {spec.network: Path(runs)}
+
+
+def _numpy_out(out: dict, b: int = 0) -> dict[str, np.ndarray]:
+    return {k: v[b].float().cpu().numpy() for k, v in out.items() if torch.is_tensor(v)}
+
+
+def _propagate(flags_seen: np.ndarray, keep: np.ndarray, stored_points: np.ndarray
+               ) -> np.ndarray:
+    """Per stored point: the flag of the nearest point seen by the network."""
+    if len(keep) == len(stored_points):
+        return flags_seen.astype(np.uint8)
+    from scipy.spatial import cKDTree
+
+    out = np.zeros(len(stored_points), np.uint8)
+    _, nn = cKDTree(stored_points[keep]).query(stored_points, k=1)
+    out[:] = flags_seen[nn]
+    return out
+
+
+def predict(spec: MethodSpec, run_folder_or_checkpoint: str | Path | Mapping[str, Any],
+            test_file: str | Path, out_path: str | Path, device: str = "cpu",
+            max_pairs: int | None = None, seed: int = 0, num_points: int | None = None,
+            progress: bool = False) -> Path:
+    """Predict every test pair (or the first ``max_pairs``) with ``spec`` and write
+    ``out_path``.
+
+    Args:
+        run_folder_or_checkpoint: the run folder or checkpoint of ``spec.network``, or a
+            mapping ``{network key: run folder or checkpoint}`` for every key of
+            ``spec.networks`` (the Score rows of Table II need two).
+        num_points: points the network sees (default: its training ``num_points``; 0 or
+            missing: every stored point).
+        seed: seeds the test-point subsample, the FPS nodes, random samplers and solvers.
+    Returns: ``out_path``.
+    """
+    dev = torch.device(device)
+    runs = _runs_by_key(spec, run_folder_or_checkpoint)
+    nets = {k: load_network(p, dev) for k, p in runs.items()}
+    model, train_conf = nets[spec.network]
+    score_model = nets[spec.score_network][0] if spec.score_network else None
+    n = num_points if num_points is not None else int(train_conf.get("num_points", 0) or 0)
+    ds = PairDataset(test_file, train=False, crop_hw=model.image_hw, num_points=n or None,
+                     seed=seed)
+    from ..data.pairs import PairFile
+
+    pf = PairFile(test_file)
+    total = len(ds) if max_pairs is None else min(len(ds), int(max_pairs))
+    rows: list[dict[str, Any]] = []
+    stats: dict[str, float] = {}
+    grid_stride = None
+    try:
+        for i in tqdm(range(total), desc=spec.name, disable=not progress, leave=False):
+            item = ds[i]
+            pid = item["pair_id"]
+            batch = {k: v[None].to(dev) for k, v in item.items() if torch.is_tensor(v)}
+            gseed = pair_seed(seed, pid, "nodes") % (2**63)
+            if i == 0:  # also the warm-up pass before any timing
+                stats = model_stats(model, batch, dev, gseed)
+                if score_model is not None:
+                    extra = model_stats(score_model, batch, dev, gseed)
+                    stats = {k: stats[k] + extra[k] for k in stats}
+            _sync(dev)
+            t0 = time.perf_counter()
+            with torch.no_grad():
+                out = model(batch, generator=torch.Generator().manual_seed(gseed))
+                if score_model is not None:
+                    s_out = score_model(batch, generator=torch.Generator().manual_seed(gseed))
+                    out["img_score"], out["pc_score"] = s_out["img_score"], s_out["pc_score"]
+            _sync(dev)
+            t_net = time.perf_counter() - t0
+            o = _numpy_out(out)
+            H, W = model.image_hw
+            image = (item["image"].permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
+            ctx: dict[str, Any] = {"pair_id": pid, "image": image,
+                                   "K": item["K"].double().numpy(),
+                                   "points": item["points"].double().numpy()}
+            if "grid_logits" in o:
+                o["grid_hw"] = model.grid_hw
+                grid_stride = model.stride
+            else:
+                stride = H // o["img_score"].shape[0]
+                grid_stride = stride
+                gt = overlap_ground_truth(batch["K"], batch["T_cam_pc"], batch["points"],
+                                          (H, W), stride)
+                ctx["gt_pc_overlap"] = gt["in_image"][0].cpu().numpy()
+                ctx["gt_img_overlap"] = gt["overlap"][0].cpu().numpy()
+            row = run_pipeline(spec.pipeline, o, ctx, spec.options,
+                               rng_for(seed, pid, f"predict/{spec.name}"))
+            stored = pf[i]["points"].astype(np.float64)
+            keep = subsample_index(len(stored), len(ctx["points"]), seed, pid)
+            if not np.allclose(stored[keep], ctx["points"], atol=1e-4):
+                raise Corri2pError(f"{test_file}: test points of {pid} do not match the "
+                                   "subsample (the PairDataset subsampling changed)")
+            row["pc_overlap"] = _propagate(row["pc_overlap"], keep, stored)
+            if "corr_point_index" in row:
+                row["corr_point_index"] = keep[row["corr_point_index"]].astype(np.int32)
+                row["corr_uv"] = np.asarray(row["corr_uv"], np.float32).reshape(-1)
+            rows.append({"pair_id": pid, "time_net_s": t_net, **row})
+    finally:
+        pf.close()
+    attrs = {"method": spec.name, "label": spec.label, "network": ",".join(spec.networks),
+             "pipeline": spec.pipeline, "options": json.dumps(spec.options, sort_keys=True),
+             "grid_stride": int(grid_stride or 4), "num_points": int(n or ds.num_points),
+             "device": _device_name(dev), "test_file": str(test_file),
+             "runs": json.dumps({k: str(p) for k, p in runs.items()}), **stats}
+    out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out_path.with_name(out_path.name + ".partial")
+    write_predictions(tmp, rows, attrs)
+    tmp.replace(out_path)
+    return out_path
+
+
+def _device_name(dev: torch.device) -> str:
+    if dev.type == "cuda":
+        return f"cuda ({torch.cuda.get_device_name(dev)})"
+    return "cpu"

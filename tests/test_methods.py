@@ -1,0 +1,287 @@
+"""The method zoo: registry and groups, network configs, DeepI2P labels and loss, samplers on
+structure, pipelines on perfect network outputs, and one smoke test per registered method
+(train one step, predict two tiny synthetic test pairs, score)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+import corri2p.methods as M
+from corri2p.data.pairs import PairDataset, PairFile
+from corri2p.errors import Corri2pError
+from corri2p.eval.predictions import read_predictions
+from corri2p.eval.score import score_file
+from corri2p.geometry import project, transform_points
+from corri2p.losses import overlap_ground_truth
+from corri2p.methods.deepi2p_loss import deepi2p_labels, focal_loss
+from corri2p.methods.pipelines import run_pipeline
+from corri2p.methods.samplers import iss_keypoints, sift_cells, sift_keypoints
+from corri2p.metrics import pose_errors
+
+TINY = ["model.image_encoder.layers=[1,1,1,1]", "model.image_encoder.width=8",
+        "model.point_encoder.num_node_a=32", "model.point_encoder.num_node_b=32",
+        "model.point_encoder.channels=[8,32,64]", "model.fusion.hidden=32",
+        "model.feature_dim=16", "loss.num_samples=64", "epochs=1", "max_steps_per_epoch=1",
+        "batch_size=2", "val.every_epochs=0", "progress=false", "threads=1", "num_workers=0"]
+
+
+@pytest.fixture(scope="module")
+def data(synth_kitti_root, tmp_path_factory):
+    from corri2p.data import kitti
+
+    out = tmp_path_factory.mktemp("zoo") / "prepared"
+    kitti.prepare(synth_kitti_root, out, preset="kitti-cpu", workers=0)
+    return out
+
+
+@pytest.fixture(scope="module")
+def runs(data, tmp_path_factory):
+    """Every network of the zoo trained for one step (tiny model, cpu profile)."""
+    from corri2p.train import train
+
+    base = tmp_path_factory.mktemp("runs")
+    return {key: train(M.network_train_conf(key, "cpu", str(data), [*TINY, f"out={base / key}"]))
+            for key in M.network_names()}
+
+
+# --- registry ---------------------------------------------------------------------------------
+
+def test_groups_resolve():
+    names = lambda gs: [s.name for s in M.select(gs)]  # noqa: E731
+    assert names(["table1"]) == ["corri2p", "grid_cls_epnp", "deepi2p_3d", "deepi2p_2d"]
+    assert names(["table4"]) == names(["table1"])
+    assert set(names(["table5"])) == {"corri2p", "deepi2p_2d", "sampler_random_random",
+                                      "sampler_sift_iss"}
+    t2 = M.select(["table2"])
+    assert {(s.table["table2"]["img"], s.table["table2"]["pc"]) for s in t2} == {
+        ("Random", "Random"), ("Random", "Score"), ("Score", "Random"), ("Score", "ISS"),
+        ("SIFT", "Score"), ("SIFT", "ISS"), ("Score", "Score")}
+    assert all(s.network == "corri2p_desc" for s in t2)
+    assert all((s.score_network == "corri2p") == ("Score" in s.table["table2"].values())
+               for s in t2)
+    assert len(names(["table3"])) == 4 and "corri2p_noattn" in names(["fig7"])
+    abl = set(names(["ablations"]))
+    assert abl >= set(names(["table2", "table3", "fig7"])) and "grid_cls_epnp" not in abl
+    assert names(["all"]) == [s.name for s in M.list_methods()]
+    assert names(["corri2p,table1", "deepi2p_2d"]) == names(["table1"])  # each once
+    with pytest.raises(Corri2pError, match="unknown method"):
+        M.select(["nope"])
+    text = M.describe_methods()
+    assert all(s.name in text for s in M.list_methods())
+
+
+def test_paper_numbers():
+    c = M.get_method("corri2p").paper
+    assert c["kitti"]["rte"] == (0.74, 0.65) and c["nuscenes"]["rre"] == (2.65, 1.93)
+    assert c["kitti"]["table4"]["size_mb"] == 141.07
+    assert c["kitti"]["table5"]["img"] == (0.783, 0.903, 0.838)
+    assert M.get_method("sampler_sift_iss").paper["kitti"]["table5"]["pc"] == (0.044, 0.268,
+                                                                              0.076)
+    assert M.get_method("sampler_random_score").paper["kitti"]["table2"]["rte"] == (0.94, 0.71)
+    assert M.get_method("corri2p_n5120").paper["kitti"]["table3"]["rre"] == (2.72, 1.91)
+    assert M.get_method("grid_cls_epnp").paper["kitti"]["table4"]["pose_s"] == 0.04
+
+
+def test_network_confs():
+    c = M.network_train_conf("corri2p_desc", "cpu")
+    assert c.loss.det_weight == 0 and c.model.fusion.mode == "softmax"
+    c = M.network_train_conf("corri2p_noattn", "paper")
+    assert c.loss.det_weight == 0 and c.model.fusion.mode == "none"
+    for p, (cpu_n, k) in {5120: (1024, 8), 10240: (2048, 8), 40960: (8192, 32)}.items():
+        c = M.network_train_conf(f"corri2p_n{p}", "cpu")
+        assert (c.num_points, c.model.point_encoder.k_ab) == (cpu_n, k)
+        c = M.network_train_conf(f"corri2p_n{p}", "paper")
+        assert c.num_points == (0 if p == 40960 else p) and c.model.point_encoder.k_ab == k
+    assert M.canonical_network("corri2p_n20480", "cpu") == "corri2p"
+    assert M.canonical_network("corri2p_n40960", "paper") == "corri2p"
+    assert M.canonical_network("corri2p_n40960", "cpu") == "corri2p_n40960"
+    d = M.network_train_conf("deepi2p", "paper")
+    assert (d.method, d.model.name, d.model.fusion.mode, d.model.stride) == (
+        "deepi2p", "deepi2p", "mean", 32)
+    assert (d.lr, d.lr_gamma, d.lr_step_epochs) == (1e-3, 0.5, 20)
+    assert M.network_train_conf("deepi2p", "cpu", overrides=["epochs=3"]).epochs == 3
+
+
+# --- DeepI2P labels and loss ------------------------------------------------------------------
+
+def test_frustum_and_grid_labels_match_projection(data):
+    ds = PairDataset(data / "test.h5", num_points=4096)
+    for i in range(2):
+        it = ds[i]
+        H, W = it["image"].shape[-2:]
+        for s in (16, 32) if H % 32 == 0 else (16,):
+            lab = deepi2p_labels(it["K"][None], it["T_cam_pc"][None], it["points"][None],
+                                 (H, W), s)
+            cam = transform_points(it["T_cam_pc"].double().numpy(), it["points"].double().numpy())
+            uv, z = project(it["K"].double().numpy(), cam)
+            with np.errstate(invalid="ignore"):
+                inside = (z > 0) & (uv[:, 0] >= -0.5) & (uv[:, 0] < W - 0.5) & \
+                    (uv[:, 1] >= -0.5) & (uv[:, 1] < H - 0.5)
+            got_in = lab["in_image"][0].numpy()
+            # float32 vs float64 projection may disagree for points within 1e-3 px of a border
+            edge = np.abs(np.stack([uv[:, 0] + 0.5, W - 0.5 - uv[:, 0], uv[:, 1] + 0.5,
+                                    H - 0.5 - uv[:, 1]])).min(0) < 1e-3
+            assert inside.sum() > 100 and np.all((got_in == inside) | edge)
+            both = inside & got_in & ~edge
+            cell = (np.floor((uv[both, 1] + 0.5) / s) * (W // s)
+                    + np.floor((uv[both, 0] + 0.5) / s)).astype(int)
+            got_cell = lab["cell"][0].numpy()
+            near = (np.abs(((uv[both] + 0.5) / s) - np.round((uv[both] + 0.5) / s)) < 1e-3).any(1)
+            assert np.all((got_cell[both] == cell) | near)
+            assert np.all(got_cell[~got_in] == -1)
+
+
+def test_focal_loss():
+    logits = torch.tensor([[[0.0, 2.0], [0.0, -1.0]]]).transpose(1, 2)  # (1, 2, 2)
+    target = torch.tensor([[0, 1]])
+    p = torch.softmax(logits, dim=1)
+    pt = torch.stack([p[0, 0, 0], p[0, 1, 1]])
+    want = (-0.5 * (1 - pt) ** 2 * pt.log()).mean()
+    torch.testing.assert_close(focal_loss(logits, target, 0.5, 2.0), want)
+    ce = torch.nn.functional.cross_entropy(logits, target)
+    torch.testing.assert_close(focal_loss(logits, target, 0.5, 0.0), 0.5 * ce)
+
+
+# --- samplers on structure --------------------------------------------------------------------
+
+def test_sift_keypoints_lie_on_structure(data):
+    rng = np.random.default_rng(0)
+    img = np.full((80, 256, 3), 128, np.uint8)
+    blocks = rng.integers(0, 256, (10, 16, 3), dtype=np.uint8)
+    img[:, 128:] = np.kron(blocks, np.ones((8, 8, 1), np.uint8))  # textured right half
+    uv = sift_keypoints(img)
+    assert len(uv) > 10 and uv[:, 0].min() > 128 - 8  # none in the flat half
+    cells = sift_cells(img, 4)
+    assert len(cells) and (cells % 64).min() >= 30  # cells of the textured half
+
+    import cv2
+    with PairFile(data / "test.h5") as f:
+        image = f[0]["image"]
+    g = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY).astype(float)
+    grad = cv2.dilate(np.hypot(cv2.Sobel(g, cv2.CV_64F, 1, 0), cv2.Sobel(g, cv2.CV_64F, 0, 1)),
+                      np.ones((5, 5)))  # largest gradient within 2 px
+    uv = sift_keypoints(image)
+    px = np.clip(np.round(uv).astype(int), 0, [image.shape[1] - 1, image.shape[0] - 1])
+    at_kp = grad[px[:, 1], px[:, 0]]
+    assert len(uv) > 20
+    # random pixels would give 0.5 and the flat fraction of the image (about 0.14)
+    assert np.mean(at_kp > np.median(grad)) > 0.7  # keypoints on high local gradient
+    assert np.mean(at_kp < 10) < min(0.1, 0.5 * np.mean(grad < 10))  # few on flat pixels
+
+
+def test_iss_keypoints_lie_on_structure(data):
+    s = 0.1
+    g = np.arange(-4, 4 + 1e-9, s)
+    X, Y = np.meshgrid(g, g)
+    plane = np.stack([X.ravel(), Y.ravel(), np.zeros(X.size)], 1)
+    plane = plane[(np.abs(plane[:, 0]) > 1) | (np.abs(plane[:, 1]) > 1)]
+    b, h = np.arange(-1, 1 + 1e-9, s), np.arange(s, 2 + 1e-9, s)
+    B1, B2 = np.meshgrid(b, b)
+    faces = [np.stack([B1.ravel(), B2.ravel(), np.full(B1.size, 2.0)], 1)]
+    A, Hh = np.meshgrid(b, h)
+    for c in (-1.0, 1.0):
+        faces += [np.stack([np.full(A.size, c), A.ravel(), Hh.ravel()], 1),
+                  np.stack([A.ravel(), np.full(A.size, c), Hh.ravel()], 1)]
+    pts = np.unique(np.round(np.concatenate([plane, *faces]), 6), axis=0)  # a box on the ground
+    kp = pts[iss_keypoints(pts)]
+    dx, dy = np.abs(np.abs(kp[:, 0]) - 1), np.abs(np.abs(kp[:, 1]) - 1)
+    dz = np.minimum(np.abs(kp[:, 2]), np.abs(kp[:, 2] - 2))
+    to_edge = np.stack([np.hypot(dx, dy), np.hypot(dx, dz), np.hypot(dy, dz)]).min(0)
+    assert len(kp) >= 4 and to_edge.max() <= 2.5 * s  # every keypoint on an edge of the box
+
+    from scipy.spatial import cKDTree
+    with PairFile(data / "test.h5") as f:
+        p = f[0]["points"].astype(np.float64)
+    idx = iss_keypoints(p)
+    _, nn = cKDTree(p).query(p, k=16)
+    nb = p[nn] - p[nn].mean(1, keepdims=True)
+    ev = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", nb, nb))
+    variation = ev[:, 0] / ev.sum(1)  # surface variation (curvature) of each point
+    assert len(idx) > 20 and np.median(variation[idx]) > 1.5 * np.median(variation)
+
+
+# --- pipelines on perfect network outputs -----------------------------------------------------
+
+def _perfect_outputs(it: dict, stride: int) -> tuple[dict, dict]:
+    H, W = it["image"].shape[-2:]
+    gt = overlap_ground_truth(it["K"][None], it["T_cam_pc"][None], it["points"][None], (H, W),
+                              stride)
+    inside, cell = gt["in_image"][0].numpy(), gt["cell"][0].numpy()
+    h, w = H // stride, W // stride
+    img_feat = np.eye(h * w, dtype=np.float32).reshape(h * w, h, w)
+    pc_feat = np.zeros((h * w, len(cell)), np.float32)
+    pc_feat[cell[inside], np.flatnonzero(inside)] = 1.0
+    ctx = {"pair_id": it["pair_id"], "K": it["K"].double().numpy(),
+           "points": it["points"].double().numpy(),
+           "image": (it["image"].permute(1, 2, 0).numpy() * 255).astype(np.uint8)}
+    out = {"img_feat": img_feat, "img_score": gt["overlap"][0].numpy().astype(np.float32),
+           "pc_feat": pc_feat, "pc_score": inside.astype(np.float32),
+           "grid_logits": np.eye(h * w, dtype=np.float32)[:, cell.clip(0)], "grid_hw": (h, w)}
+    return out, ctx
+
+
+@pytest.mark.parametrize("pipeline,stride,options,max_rte,max_rre", [
+    ("correspondence", 4, {}, 0.5, 2.0),
+    ("grid_cls", 16, {}, 2.5, 8.0),
+    ("inverse_projection", 16, {"solver": "inverse_projection_2d"}, None, None),
+])
+def test_pipelines_on_perfect_outputs(data, pipeline, stride, options, max_rte, max_rre):
+    ds = PairDataset(data / "test.h5", num_points=4096)
+    T_est, T_gt = [], []
+    for i in range(2):
+        it = ds[i]
+        out, ctx = _perfect_outputs(it, stride)
+        row = run_pipeline(pipeline, out, ctx, options, np.random.default_rng(0))
+        assert row["pc_overlap"].shape == (4096,) and row["num_corr"] > 100
+        t_gt = it["T_cam_pc"].double().numpy()
+        if pipeline == "grid_cls" and np.linalg.norm(t_gt[:3, 3]) >= 14.14:
+            assert not row["valid"]  # the protocol's rejection
+            continue
+        assert row["valid"] and np.isfinite(row["T_est"]).all()
+        T_est.append(row["T_est"])
+        T_gt.append(t_gt)
+    if max_rte is not None and T_est:
+        err = pose_errors(np.stack(T_est), np.stack(T_gt))
+        assert err.rte.max() < max_rte and err.rre.max() < max_rre
+
+
+def test_grid_cls_rejects_too_few_points(data):
+    it = PairDataset(data / "test.h5", num_points=4096)[0]
+    out, ctx = _perfect_outputs(it, 16)
+    out["pc_score"] = np.zeros_like(out["pc_score"])
+    out["pc_score"][:3] = 1.0
+    row = run_pipeline("grid_cls", out, ctx, {}, np.random.default_rng(0))
+    assert not row["valid"] and np.isnan(row["T_est"]).all() and row["num_corr"] == 3
+
+
+# --- every registered method: train one step, predict, score ----------------------------------
+
+@pytest.mark.parametrize("name", [s.name for s in M.list_methods()])
+def test_smoke_every_method(name, data, runs, tmp_path):
+    spec = M.get_method(name)
+    for key in spec.networks:
+        assert (runs[key] / "model.pt").is_file()
+    path = M.predict(spec, {k: runs[k] for k in spec.networks}, data / "test.h5",
+                     tmp_path / "pred.h5", max_pairs=2)
+    pred = read_predictions(path)
+    assert len(pred.pair_id) == 2 and pred.T_est.shape == (2, 4, 4)
+    for T, ok in zip(pred.T_est, pred.valid):
+        assert ok == np.isfinite(T).all()
+    for f in ("time_net_s", "time_solver_s", "num_corr", "num_inliers", "pc_overlap"):
+        assert f in pred.extra
+    with PairFile(data / "test.h5") as f:
+        n_stored = f.field("points").shape[1]
+    assert all(len(x) == n_stored for x in pred.extra["pc_overlap"])
+    has_corr = spec.pipeline in ("correspondence", "grid_cls")
+    assert ("corr_uv" in pred.extra) == has_corr
+    assert ("img_overlap" in pred.extra) == (spec.pipeline == "correspondence")
+    a = pred.attrs
+    assert a["method"] == name and a["num_params"] > 0 and a["gflops"] > 0
+    assert a["size_mb"] > 0 and a["peak_memory_mb"] > 0
+    assert a["grid_stride"] == (16 if spec.network == "deepi2p" else 4)
+    scores = score_file(path, data / "test.h5")
+    assert scores.summary["n_predicted"] == 2
+    if spec.options.get("img_sampler") == "gt":  # the oracle sampler: exact overlap
+        assert scores.per_pair["overlap_img_precision"][:2].min() == 1.0
