@@ -22,16 +22,28 @@ import pandas as pd
 
 CORR_SETTINGS = [(500, 0.5), (2000, 0.8), (2000, 0.95), (5000, 0.5), (5000, 0.8), (5000, 0.9),
                  (20000, 0.9)]
-CORR_SOLVERS = ["epnp_ransac_paper", "pnp_default", "opencv_usac_fast", "opencv_usac_magsac",
-                "opencv_usac_accurate", "poselib_lo_ransac"]
+CORR_SOLVERS = ["epnp_ransac_paper", "pnp_default", "opencv_usac_msac", "opencv_usac_fast",
+                "opencv_usac_magsac", "opencv_usac_accurate", "poselib_lo_ransac"]
 CLS_SETTINGS = [20480, 40960]
 CLS_SOLVERS = ["inverse_projection_2d", "inverse_projection_3d"]
 
 
+_LIMITS = []  # keeps the threadpoolctl limit alive for the run
+
+
 def _one_core() -> str:
+    """Pin the process to one cpu: OpenCV, torch and the BLAS pool (threadpoolctl, if
+    installed) to one thread, then the affinity of this thread (the others would keep theirs,
+    so the pools are shrunk first)."""
     import cv2
 
     cv2.setNumThreads(1)
+    try:
+        from threadpoolctl import threadpool_limits
+
+        _LIMITS.append(threadpool_limits(1))
+    except ImportError:  # pragma: no cover
+        pass
     try:
         import torch
 
@@ -153,6 +165,7 @@ def main(argv: list[str] | None = None) -> Path:
     args = p.parse_args(argv)
     out = args.out or (leaderboards_dir() / "perf")
     pinned = "all cores" if args.all_cores else _one_core()
+    load0 = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     t0 = time.perf_counter()
     if args.quick:
         rows = run_correspondences(1, [(500, 0.5)], ["epnp_ransac_paper", "pnp_default"])
@@ -162,10 +175,15 @@ def main(argv: list[str] | None = None) -> Path:
         rows = run_correspondences(args.pairs)
         rows += run_classifications(args.cls_pairs, ref_points=args.ref_points,
                                     ref_pairs=args.ref_pairs)
+    from corri2p.solvers import solver_class
+
+    load1 = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     note = (f"One run, {pinned}, {platform.processor() or platform.machine()}, "
-            f"{time.perf_counter() - t0:.0f} s in all. Success columns: fraction of pairs with "
+            f"{time.perf_counter() - t0:.0f} s in all, 1-minute load average {load0:.2f} at "
+            f"the start and {load1:.2f} at the end ({os.cpu_count()} cpus). Times are wall "
+            "clock. Success columns: fraction of pairs with "
             "RTE < 2 m and RRE < 5 deg, and RTE < 5 m and RRE < 10 deg (failures count). "
-            "`pnp_default` = `opencv_usac_msac`.")
+            f"`pnp_default` = `{solver_class('pnp_default').name}`.")
     path = write_tables(rows, out, note)
     print(f"wrote {path} and {path.with_suffix('.md')}")
     return path

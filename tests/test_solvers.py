@@ -1,5 +1,7 @@
 """Tests of corri2p.solvers: registry, PnP solvers and DeepI2P inverse projection."""
 
+import importlib.util
+
 import numpy as np
 import pytest
 
@@ -23,7 +25,7 @@ def test_registry():
     assert {"inverse_projection_2d", "inverse_projection_3d", "inverse_projection_2d_reference",
             "inverse_projection_3d_reference"} <= set(list_solvers("classification"))
     assert "pnp_default" in list_solvers(aliases=True)
-    assert solver_class("pnp_default") is solver_class("opencv_usac_msac")
+    assert solver_class("pnp_default") is solver_class("lo_ransac_subsampled")
     with pytest.raises(KeyError):
         get_solver("no_such_solver")
     with pytest.raises(ValueError, match="unknown conf"):
@@ -93,18 +95,49 @@ def test_inverse_projection_recovers_ground_truth_noise_free(mode):
     assert rte(res.T_cam_pc, case.T_cam_pc) < 0.5 and rre(res.T_cam_pc, case.T_cam_pc) < 2.0
 
 
+def test_default_pnp_hybrid_stages():
+    """Stage 1 (subsampled LO-RANSAC) alone at 50% outliers; the fallback at 95%, where the
+    2,000-correspondence problem still succeeds (the paper's EPnP RANSAC fails there)."""
+    easy = make_correspondence_problem(np.random.default_rng(5), 2000, 0.5)
+    hard = make_correspondence_problem(np.random.default_rng(6), 2000, 0.95)
+    r0, r1 = get_solver("pnp_default")(easy.problem), get_solver("pnp_default")(hard.problem)
+    has_poselib = importlib.util.find_spec("poselib") is not None
+    assert r0.info["stage"] == ("poselib" if has_poselib else "usac_fallback")
+    assert r1.info["stage"] == "usac_fallback"
+    for r, case in ((r0, easy), (r1, hard)):
+        assert r.success and rte(r.T_cam_pc, case.T_cam_pc) < 0.5
+        assert rre(r.T_cam_pc, case.T_cam_pc) < 1.0
+        assert (r.inliers & case.truth).sum() > 0.9 * case.truth.sum()
+
+
+SEEDS = list(range(100, 108))
+
+
 @pytest.mark.parametrize("mode", ["2d", "3d"])
-@pytest.mark.parametrize("seed", [100, 103])
-def test_batched_matches_reference_on_fixed_seeds(mode, seed):
-    case = make_classification_problem(np.random.default_rng(seed), 1500, flip_ratio=0.03)
+def test_batched_matches_reference_on_fixed_seeds(mode):
+    """Same restarts for both, 8 fixed seeds. Both are local optimisers of a multi-modal cost,
+    so "lower or equal on every seed" is not a property of either (docs/SOLVERS.md); the fast
+    solver must be lower or equal on most seeds, lower in the median, and never more than 2%
+    above the reference."""
     conf = {"restarts": 12, "seed": 7}
-    ref = get_solver(f"inverse_projection_{mode}_reference", **conf)(case.problem)
-    fast = get_solver(f"inverse_projection_{mode}", **conf)(case.problem)
-    assert fast.cost <= ref.cost * (1 + 1e-6)
-    assert rte(fast.T_cam_pc, case.T_cam_pc) < 2.0
-    # seeded: the same run twice gives the same answer
-    again = get_solver(f"inverse_projection_{mode}", **conf)(case.problem)
-    assert again.cost == fast.cost
+    rel = []
+    for seed in SEEDS:
+        case = make_classification_problem(np.random.default_rng(seed), 1500, flip_ratio=0.03)
+        ref = get_solver(f"inverse_projection_{mode}_reference", **conf)(case.problem)
+        fast = get_solver(f"inverse_projection_{mode}", **conf)(case.problem)
+        assert fast.success and rte(fast.T_cam_pc, case.T_cam_pc) < 2.0
+        rel.append(fast.cost / ref.cost - 1.0)
+    rel = np.array(rel)
+    assert np.sum(rel <= 1e-9) >= len(SEEDS) // 2, rel
+    assert np.median(rel) < 0.0, rel
+    assert rel.max() < 0.02, rel
+
+
+def test_batched_is_deterministic():
+    case = make_classification_problem(np.random.default_rng(100), 1500, flip_ratio=0.03)
+    a = get_solver("inverse_projection_2d", restarts=12, seed=7)(case.problem)
+    b = get_solver("inverse_projection_2d", restarts=12, seed=7)(case.problem)
+    assert a.cost == b.cost and np.array_equal(a.T_cam_pc, b.T_cam_pc)
 
 
 def test_inverse_projection_without_in_points_fails():

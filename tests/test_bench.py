@@ -1,0 +1,110 @@
+"""The harness end to end on tiny synthetic KITTI with two methods, and its caches."""
+
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from corri2p.bench.harness import BenchConf, parse_overrides, run_benchmark
+from corri2p.data import kitti
+from corri2p.errors import Corri2pError
+
+TINY = ["epochs=1", "max_steps_per_epoch=1", "batch_size=2", "val.every_epochs=0"]
+METHODS = ["corri2p", "grid_cls_epnp"]
+
+
+@pytest.fixture(scope="module")
+def tiny_data(synth_kitti_root, tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench-data") / "prep"
+    kitti.prepare(synth_kitti_root, out, preset="kitti-cpu", workers=0,
+                  overrides=["num_points=4096"])
+    return out
+
+
+def _conf(tiny_data, tmp, **kw):
+    base = dict(methods=METHODS, data=str(tiny_data), outputs=str(tmp / "outputs"),
+                leaderboards=str(tmp / "lb"),
+                net_overrides={"corri2p": list(TINY), "deepi2p": list(TINY)})
+    base.update(kw)
+    return BenchConf(**base)
+
+
+@pytest.fixture(scope="module")
+def first_run(tiny_data, tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("bench")
+    lb = run_benchmark(_conf(tiny_data, tmp))
+    return tmp, lb
+
+
+def test_every_table_and_figure(first_run):
+    _, lb = first_run
+    for name in ("table1_registration", "table2_sampling", "table3_density",
+                 "table4_efficiency", "table5_overlap"):
+        assert (lb / f"{name}.csv").exists() and (lb / f"{name}.md").exists()
+    for fig in ("fig6_registration_recall", "fig7_matching_recall", "fig8_error_histograms",
+                "fig9_overlap_examples", "fig10_correspondences"):
+        assert (lb / f"{fig}.png").stat().st_size > 1000
+    t1 = pd.read_csv(lb / "table1_registration.csv")
+    assert list(t1["method"]) == ["CorrI2P", "Grid Cls. + EPnP"]
+    for col in ("RTE succ. (m)", "RRE succ. (deg)", "succ. rate (5 m, 10°)", "RTE all (m)",
+                "RRE all (deg)", "acc. (2 m, 5°)", "RRE geodesic all (deg)", "paper RTE (m)",
+                "paper RRE (deg)", "dataset", "perturbation", "points", "image", "profile"):
+        assert col in t1.columns, col
+    assert set(t1["paper RTE (m)"]) == {"0.74 ± 0.65", "1.07 ± 0.61"}
+    assert (t1["pairs"] == 6).all()
+    t4 = pd.read_csv(lb / "table4_efficiency.csv")
+    assert (t4["network size (MB)"] > 0).all() and (t4["FLOPs (G)"] > 0).all()
+    t5 = pd.read_csv(lb / "table5_overlap.csv")
+    assert set(zip(t5["side"], t5["method"])) >= {("PC", "CorrI2P"), ("IMG", "CorrI2P")}
+    for m in METHODS:
+        pp = pd.read_csv(lb / "per_pair" / f"{m}.csv")
+        assert len(pp) == 6 and {"rte_m", "rre_deg", "success_2m_5deg"} <= set(pp.columns)
+    index = (lb / "README.md").read_text()
+    assert "table1_registration.md" in index and "fig6_registration_recall.png" in index
+
+
+def _mtimes(root: Path) -> dict[str, int]:
+    return {str(p.relative_to(root)): p.stat().st_mtime_ns
+            for p in root.rglob("*") if p.name in ("model.pt", "predictions.h5")}
+
+
+def test_rerun_reuses_every_cache(first_run, tiny_data):
+    tmp, _ = first_run
+    before = _mtimes(tmp / "outputs" / "synth-kitti" / "cpu")
+    assert len(before) == 4  # 2 networks, 2 prediction files
+    run_benchmark(_conf(tiny_data, tmp))
+    assert _mtimes(tmp / "outputs" / "synth-kitti" / "cpu") == before
+
+
+def test_config_change_invalidates_exactly_the_affected_caches(first_run, tiny_data):
+    tmp, _ = first_run
+    before = _mtimes(tmp / "outputs" / "synth-kitti" / "cpu")
+    # a solver option of one method: only that method's predictions are recomputed
+    run_benchmark(_conf(tiny_data, tmp, method_overrides={"grid_cls_epnp": {"min_points": 5}}))
+    after = _mtimes(tmp / "outputs" / "synth-kitti" / "cpu")
+    new = set(after) - set(before)
+    assert len(new) == 1 and next(iter(new)).startswith("methods/grid_cls_epnp-")
+    assert all(after[k] == v for k, v in before.items())
+    # a training option of one network: it retrains, and the methods using it re-predict
+    net = dict(_conf(tiny_data, tmp).net_overrides)
+    net["corri2p"] = TINY + ["lr=0.002"]
+    run_benchmark(_conf(tiny_data, tmp, net_overrides=net))
+    later = _mtimes(tmp / "outputs" / "synth-kitti" / "cpu")
+    new = set(later) - set(after)
+    assert {k.split("/")[0] + "/" + k.split("/")[1].split("-")[0] for k in new} == {
+        "networks/corri2p", "methods/corri2p"}
+    assert all(later[k] == v for k, v in after.items())
+    for k in new:  # the new folders hold their resolved config
+        if k.startswith("methods/"):
+            assert (tmp / "outputs" / "synth-kitti" / "cpu" / Path(k).parent / "conf.yaml").exists()
+
+
+def test_bad_arguments(tiny_data, tmp_path):
+    with pytest.raises(Corri2pError, match="unknown"):
+        run_benchmark(_conf(tiny_data, tmp_path, methods=["no_such_method"]))
+    with pytest.raises(Corri2pError, match="no test.h5"):
+        run_benchmark(_conf(tiny_data, tmp_path, data=str(tmp_path)))
+    with pytest.raises(Corri2pError, match="bad override"):
+        parse_overrides(["lr=1"])
+    net, meth = parse_overrides(["net.corri2p.lr=0.5", "method.corri2p.score_threshold=0.8"])
+    assert net == {"corri2p": ["lr=0.5"]} and meth == {"corri2p": {"score_threshold": 0.8}}
