@@ -76,8 +76,11 @@ def _rows(solver_name: str, kind: str, setting: dict, cases, results, base_ms=No
 
 
 def run_correspondences(pairs: int, settings=CORR_SETTINGS, solvers=CORR_SOLVERS,
-                        seed: int = 0) -> list[dict]:
-    """Time every correspondence solver on ``pairs`` problems of every (n, outlier) setting."""
+                        seed: int = 0, repeats: int = 3) -> list[dict]:
+    """Time every correspondence solver on ``pairs`` problems of every (n, outlier) setting;
+    each problem is solved ``repeats`` times (seeded solvers: the same answer) and its time
+    is the median of those, which damps the noise of sub-millisecond timings on a shared
+    machine for every solver alike."""
     from corri2p.solvers import get_solver
     from corri2p.solvers.synthetic import make_correspondence_problem
 
@@ -90,7 +93,11 @@ def run_correspondences(pairs: int, settings=CORR_SETTINGS, solvers=CORR_SOLVERS
             try:
                 solver = get_solver(name)
                 solver(cases[0].problem)  # warm-up, untimed
-                results = [solver(c.problem) for c in cases]
+                results = []
+                for c in cases:
+                    runs = [solver(c.problem) for _ in range(max(1, repeats))]
+                    runs[0].time_s = float(np.median([r.time_s for r in runs]))
+                    results.append(runs[0])
             except ImportError as e:  # optional dependency missing
                 print(f"skip {name}: {e}")
                 continue
@@ -155,6 +162,8 @@ def main(argv: list[str] | None = None) -> Path:
 
     p = argparse.ArgumentParser(prog="perf.py solvers", description=__doc__)
     p.add_argument("--pairs", type=int, default=5, help="problems per correspondence setting")
+    p.add_argument("--repeats", type=int, default=3,
+                   help="solves per correspondence problem (its time: the median)")
     p.add_argument("--cls-pairs", type=int, default=4, help="problems per classification size")
     p.add_argument("--ref-points", type=int, default=4096,
                    help="points of the problems where the reference inverse projection runs")
@@ -172,7 +181,7 @@ def main(argv: list[str] | None = None) -> Path:
         rows += run_classifications(1, [2048], ["inverse_projection_2d"], ref_points=1024,
                                     ref_pairs=1)
     else:
-        rows = run_correspondences(args.pairs)
+        rows = run_correspondences(args.pairs, repeats=args.repeats)
         rows += run_classifications(args.cls_pairs, ref_points=args.ref_points,
                                     ref_pairs=args.ref_pairs)
     from corri2p.solvers import solver_class
@@ -181,7 +190,8 @@ def main(argv: list[str] | None = None) -> Path:
     note = (f"One run, {pinned}, {platform.processor() or platform.machine()}, "
             f"{time.perf_counter() - t0:.0f} s in all, 1-minute load average {load0:.2f} at "
             f"the start and {load1:.2f} at the end ({os.cpu_count()} cpus). Times are wall "
-            "clock. Success columns: fraction of pairs with "
+            f"clock (correspondences: median over the pairs of the median of {args.repeats} "
+            "solves of each). Success columns: fraction of pairs with "
             "RTE < 2 m and RRE < 5 deg, and RTE < 5 m and RRE < 10 deg (failures count). "
             f"`pnp_default` = `{solver_class('pnp_default').name}`.")
     path = write_tables(rows, out, note)

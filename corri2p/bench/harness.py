@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import torch
 from omegaconf import OmegaConf
 from tqdm import tqdm
 
@@ -46,6 +47,7 @@ class BenchConf:
     seed: int = 0
     workers: int = 2  # prep workers
     device: str = "cpu"
+    threads: int = 1  # torch CPU threads for prediction (0: torch's default)
     overwrite: bool = False  # retrain networks and recompute predictions
     overwrite_eval: bool = False  # recompute predictions (and scores)
     max_test_pairs: int = 0  # 0: every test pair
@@ -125,28 +127,32 @@ def run_benchmark(conf: BenchConf) -> Path:
     out_root = (Path(conf.outputs) if conf.outputs else outputs_dir()) / conf.dataset / conf.profile
     fingerprint = _data_fingerprint(data)
 
-    # resolve every cache key first, so the progress bar knows the work ahead
+    # resolve every cache key first, so the progress bar knows the work ahead; networks with
+    # the same training identity (e.g. a density variant equal to CorrI2P) share one run
+    from ..methods import NETWORKS
+
+    keys = sorted({k for spec in specs for k in spec.networks}, key=list(NETWORKS).index)
     networks: dict[str, tuple[Any, Path]] = {}
-    for spec in specs:
-        if spec.network in networks:
-            continue
-        tconf = network_train_conf(spec.network, conf.profile, str(data),
-                                   conf.net_overrides.get(spec.network, []))
+    by_hash: dict[str, Path] = {}
+    for net_key in keys:
+        tconf = network_train_conf(net_key, conf.profile, str(data),
+                                   conf.net_overrides.get(net_key, []))
         ident = {k: v for k, v in conf_to_dict(tconf).items()
                  if k not in ("out", "resume", "progress", "data", "num_workers", "threads")}
         key = conf_hash({"train": ident, "data": fingerprint})
-        run_dir = out_root / "networks" / f"{spec.network}-{key}"
-        networks[spec.network] = (tconf, run_dir)
+        run_dir = by_hash.setdefault(key, out_root / "networks" / f"{net_key}-{key}")
+        networks[net_key] = (tconf, run_dir)
     methods: dict[str, tuple[Any, Path]] = {}
     for spec in specs:
         options = {**spec.options, **conf.method_overrides.get(spec.name, {})}
         spec = type(spec)(**{**asdict(spec), "options": options})
-        _, run_dir = networks[spec.network]
-        key = conf_hash({"method": asdict(spec), "network": run_dir.name, "test": fingerprint,
+        runs = sorted(networks[k][1].name for k in spec.networks)
+        key = conf_hash({"method": asdict(spec), "networks": runs, "test": fingerprint,
                          "max_pairs": conf.max_test_pairs})
         methods[spec.name] = (spec, out_root / "methods" / f"{spec.name}-{key}")
 
-    stages = [_Stage("train", k) for k, (_, d) in networks.items()
+    unique_runs = {d: k for k, (_, d) in reversed(list(networks.items()))}
+    stages = [_Stage("train", k) for d, k in unique_runs.items()
               if conf.overwrite or not (d / "model.pt").exists()]
     stages += [_Stage("predict", n) for n, (_, d) in methods.items()
                if conf.overwrite or conf.overwrite_eval or not (d / "predictions.h5").exists()]
@@ -155,6 +161,8 @@ def run_benchmark(conf: BenchConf) -> Path:
 
     for key, (tconf, run_dir) in networks.items():
         if not any(s.kind == "train" and s.name == key for s in stages):
+            continue
+        if (run_dir / "model.pt").exists() and not conf.overwrite:
             continue
         bar.set_description(f"train {key}")
         if conf.overwrite and run_dir.exists():
@@ -171,11 +179,15 @@ def run_benchmark(conf: BenchConf) -> Path:
         if conf.overwrite or conf.overwrite_eval or not pred_path.exists():
             bar.set_description(f"predict {name}")
             mdir.mkdir(parents=True, exist_ok=True)
-            save_conf({"method": asdict(spec), "network": conf_to_dict(networks[spec.network][0]),
-                       "network_run": str(networks[spec.network][1]),
+            runs = {k: networks[k][1] for k in spec.networks}
+            save_conf({"method": asdict(spec),
+                       "networks": {k: conf_to_dict(networks[k][0]) for k in spec.networks},
+                       "network_runs": {k: str(v) for k, v in runs.items()},
                        "data": str(data), "test_fingerprint": fingerprint},
                       mdir / "conf.yaml")
-            predict(spec, networks[spec.network][1], test_file, pred_path, device=conf.device,
+            if conf.device == "cpu" and conf.threads:
+                torch.set_num_threads(conf.threads)
+            predict(spec, runs, test_file, pred_path, device=conf.device,
                     max_pairs=conf.max_test_pairs or None)
             bar.update(1)
         bar.set_description(f"score {name}")

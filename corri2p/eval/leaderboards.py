@@ -43,6 +43,10 @@ def _pm(mean: float, std: float) -> str:
     return f"{mean:.2f} ± {std:.2f}"
 
 
+def _round(x: Any, digits: int) -> Any:
+    return round(float(x), digits) if x is not None else None
+
+
 def _paper_pm(paper: dict[str, Any] | None, key: str) -> str:
     if not paper or key not in paper:
         return ""
@@ -69,6 +73,8 @@ def _accuracy_cols(s: Scores) -> dict[str, Any]:
         "RTE all (m)": _pm(a["rte_mean"], a["rte_std"]),
         "RRE all (deg)": _pm(a["rre_mean"], a["rre_std"]),
         "acc. (2 m, 5°)": round(a["accuracy"], 3),
+        "RTE / RRE all median": f"{s.summary['rte_median']:.2f} m / "
+                                f"{s.summary['rre_median']:.2f}°",
         "RRE geodesic all (deg)": round(s.summary["rre_geodesic_mean"], 2),
         "pairs": s.summary["n_pairs"],
     }
@@ -123,10 +129,10 @@ def _table4(results: Sequence[MethodResult], protocol: dict[str, Any]) -> pd.Dat
         paper = r.spec.paper.get("kitti", {}).get("table4", {})
         rows.append({
             "method": r.spec.label,
-            "network size (MB)": a.get("size_mb"),
+            "network size (MB)": _round(a.get("size_mb"), 2),
             "parameters (M)": round(a["num_params"] / 1e6, 2) if "num_params" in a else None,
-            "FLOPs (G)": a.get("gflops"),
-            "peak memory (MB)": a.get("peak_memory_mb"),
+            "FLOPs (G)": _round(a.get("gflops"), 3),
+            "peak memory (MB)": _round(a.get("peak_memory_mb"), 1),
             "inference (ms)": round(1e3 * r.scores.summary.get("time_net_s", float("nan")), 2),
             "pose estimation (s)": round(r.scores.summary.get("time_solver_s", float("nan")), 4),
             "device": a.get("device", "cpu"),

@@ -87,6 +87,9 @@ def score_predictions(pred: Predictions, test_file: str | Path) -> Scores:
             "paper": paper,
             "all_pairs": allp,
             "rre_geodesic_mean": float(per_pair["rre_geodesic_deg"].mean()),
+            # medians over all pairs: readable where a few wild estimates dominate the means
+            "rte_median": float(np.median(errors.rte)) if M else float("nan"),
+            "rre_median": float(np.median(errors.rre)) if M else float("nan"),
         }
         for name in ("time_net_s", "time_solver_s"):
             if name in per_pair:

@@ -12,7 +12,10 @@ restarts, then tz). The restart with the lowest final cost wins.
 - ``inverse_projection_{2d,3d}`` (fast): all restarts at once in a batched Levenberg-Marquardt
   with Cauchy IRLS weights ``1/(1 + s)``, active-set bounds (coordinates pinned at a bound with
   the gradient pointing out are frozen, the step is clipped to the box), a step accepted only
-  when it lowers the true cost, and converged or duplicate restarts dropped from the batch.
+  when it lowers the true cost, and converged or duplicate restarts dropped from the batch;
+  run coarse to fine over nested point subsets with a local basin-hopping step
+  (:class:`InverseProjection`). Neither version is a global optimiser: on this multi-modal cost
+  the fast one ends lower on most seeds, not on all (docs/SOLVERS.md).
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from corri2p.geometry import project, se3_from_Rt, transform_points
+from corri2p.geometry import se3_from_Rt
 from corri2p.solvers.base import (
     CorrespondenceProblem,
     PoseResult,
@@ -28,10 +28,14 @@ __all__ = [
 def reprojection_inliers(problem: CorrespondenceProblem, T_cam_pc: np.ndarray,
                          threshold: float) -> np.ndarray:
     """(M,) bool: z > 0 and reprojection error below ``threshold`` pixels."""
-    uv, z = project(problem.K, transform_points(T_cam_pc, problem.xyz))
-    with np.errstate(invalid="ignore"):
-        err = np.linalg.norm(uv - problem.uv, axis=1)
-    return (z > 0) & (err < threshold)
+    K = problem.K
+    p = problem.xyz @ T_cam_pc[:3, :3].T + T_cam_pc[:3, 3]
+    z = p[:, 2]
+    ok = z > 0
+    iz = 1.0 / np.where(ok, z, 1.0)
+    du = (K[0, 0] * p[:, 0] + K[0, 1] * p[:, 1]) * iz + (K[0, 2] - problem.uv[:, 0])
+    dv = K[1, 1] * p[:, 1] * iz + (K[1, 2] - problem.uv[:, 1])
+    return ok & (du * du + dv * dv < threshold * threshold)
 
 
 def _T_from_rvec(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
@@ -292,8 +296,8 @@ class SubsampledLORansac(PoseLibLORansac):
     """
 
     default_conf = {**PoseLibLORansac.default_conf, "min_iterations": 10,
-                    "max_iterations": 5000, "max_points": 250, "refine": "gn",
-                    "refine_max_points": 1000, "fallback_ratio": 0.07}
+                    "max_iterations": 5000, "max_points": 250, "bundle_iterations": 5,
+                    "refine": "gn", "refine_max_points": 1000, "fallback_ratio": 0.07}
 
     def _fallback(self, p: CorrespondenceProblem) -> PoseResult:
         c = self.conf
