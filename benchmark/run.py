@@ -35,6 +35,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2, help="prep worker processes")
     p.add_argument("--device", default="cpu")
+    p.add_argument("--jobs", type=int, default=2,
+                   help="networks trained / methods predicted at once (processes)")
     p.add_argument("--max-test-pairs", type=int, default=0, help="0: every test pair")
     p.add_argument("--overwrite", action="store_true", help="retrain and re-predict everything")
     p.add_argument("--overwrite-eval", action="store_true", help="re-predict and re-score")
@@ -58,7 +60,7 @@ def main(argv: list[str] | None = None) -> Path | None:
     conf = BenchConf(methods=args.methods, dataset=args.dataset, profile=args.profile,
                      data=str(args.data or ""), raw=str(args.raw or ""),
                      synth_size=args.synth_size, seed=args.seed, workers=args.workers,
-                     device=args.device, overwrite=args.overwrite,
+                     device=args.device, jobs=args.jobs, overwrite=args.overwrite,
                      overwrite_eval=args.overwrite_eval, max_test_pairs=args.max_test_pairs,
                      leaderboards=str(args.leaderboards or ""), outputs=str(args.outputs or ""),
                      net_overrides=net, method_overrides=meth)

@@ -48,6 +48,7 @@ class BenchConf:
     workers: int = 2  # prep workers
     device: str = "cpu"
     threads: int = 1  # torch CPU threads for prediction (0: torch's default)
+    jobs: int = 2  # networks trained / methods predicted at once, one process each
     overwrite: bool = False  # retrain networks and recompute predictions
     overwrite_eval: bool = False  # recompute predictions (and scores)
     max_test_pairs: int = 0  # 0: every test pair
@@ -115,8 +116,7 @@ def run_benchmark(conf: BenchConf) -> Path:
     from ..eval.leaderboards import MethodResult, write_leaderboards, write_root_index
     from ..eval.predictions import read_predictions
     from ..eval.score import score_predictions
-    from ..methods import network_train_conf, predict, select
-    from ..train import train
+    from ..methods import network_train_conf, select
 
     if conf.dataset not in DATASETS:
         raise Corri2pError(f"unknown dataset {conf.dataset!r}; known: {', '.join(DATASETS)}")
@@ -159,38 +159,37 @@ def run_benchmark(conf: BenchConf) -> Path:
     bar = tqdm(total=len(stages) + len(methods) + 1, desc="benchmark", unit="stage",
                dynamic_ncols=True, file=sys.stderr, disable=None)
 
-    for key, (tconf, run_dir) in networks.items():
-        if not any(s.kind == "train" and s.name == key for s in stages):
-            continue
-        if (run_dir / "model.pt").exists() and not conf.overwrite:
-            continue
-        bar.set_description(f"train {key}")
+    train_jobs = []
+    for stage in (s for s in stages if s.kind == "train"):
+        tconf, run_dir = networks[stage.name]
         if conf.overwrite and run_dir.exists():
             shutil.rmtree(run_dir)
         run_dir.parent.mkdir(parents=True, exist_ok=True)
-        overrides = OmegaConf.merge(tconf, {"out": str(run_dir), "resume": run_dir.exists(),
-                                            "device": conf.device})
-        train(overrides)
-        bar.update(1)
+        train_jobs.append((f"train {stage.name}", OmegaConf.merge(tconf, {
+            "out": str(run_dir), "resume": run_dir.exists(), "device": conf.device,
+            "progress": conf.jobs <= 1})))
+    _run_jobs(_train_job, train_jobs, conf.jobs, bar)
+
+    predict_jobs = []
+    for stage in (s for s in stages if s.kind == "predict"):
+        spec, mdir = methods[stage.name]
+        mdir.mkdir(parents=True, exist_ok=True)
+        runs = {k: networks[k][1] for k in spec.networks}
+        save_conf({"method": asdict(spec),
+                   "networks": {k: conf_to_dict(networks[k][0]) for k in spec.networks},
+                   "network_runs": {k: str(v) for k, v in runs.items()},
+                   "data": str(data), "test_fingerprint": fingerprint},
+                  mdir / "conf.yaml")
+        predict_jobs.append((f"predict {spec.name}", (spec, runs, test_file,
+                                                       mdir / "predictions.h5", conf.device,
+                                                       conf.max_test_pairs or None,
+                                                       conf.threads)))
+    _run_jobs(_predict_job, predict_jobs, conf.jobs, bar)
 
     results = []
     for name, (spec, mdir) in methods.items():
-        pred_path = mdir / "predictions.h5"
-        if conf.overwrite or conf.overwrite_eval or not pred_path.exists():
-            bar.set_description(f"predict {name}")
-            mdir.mkdir(parents=True, exist_ok=True)
-            runs = {k: networks[k][1] for k in spec.networks}
-            save_conf({"method": asdict(spec),
-                       "networks": {k: conf_to_dict(networks[k][0]) for k in spec.networks},
-                       "network_runs": {k: str(v) for k, v in runs.items()},
-                       "data": str(data), "test_fingerprint": fingerprint},
-                      mdir / "conf.yaml")
-            if conf.device == "cpu" and conf.threads:
-                torch.set_num_threads(conf.threads)
-            predict(spec, runs, test_file, pred_path, device=conf.device,
-                    max_pairs=conf.max_test_pairs or None)
-            bar.update(1)
         bar.set_description(f"score {name}")
+        pred_path = mdir / "predictions.h5"
         pred = read_predictions(pred_path)
         scores = score_predictions(pred, test_file)
         (mdir / "summary.json").write_text(json.dumps(scores.summary, indent=2, default=float))
@@ -221,6 +220,47 @@ def run_benchmark(conf: BenchConf) -> Path:
     bar.update(1)
     bar.close()
     return lb
+
+
+def _train_job(tconf: Any) -> None:
+    from .. import methods  # noqa: F401  (registers the zoo's trainer methods, e.g. deepi2p)
+    from ..train import train
+
+    train(tconf)
+
+
+def _predict_job(args: tuple) -> None:
+    from ..methods import predict
+
+    spec, runs, test_file, out, device, max_pairs, threads = args
+    if device == "cpu" and threads:
+        torch.set_num_threads(threads)
+    predict(spec, runs, test_file, out, device=device, max_pairs=max_pairs)
+
+
+def _run_jobs(fn: Any, jobs: list[tuple[str, Any]], n_jobs: int, bar: tqdm) -> None:
+    """Run ``fn(arg)`` for each (description, arg): in this process, or in ``n_jobs`` spawned
+    processes (each keeps its own torch threads setting; a failure stops the run)."""
+    if n_jobs <= 1 or len(jobs) <= 1:
+        for desc, arg in jobs:
+            bar.set_description(desc)
+            fn(arg)
+            bar.update(1)
+        return
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    with ProcessPoolExecutor(n_jobs, mp_context=mp.get_context("spawn")) as pool:
+        pending = {pool.submit(fn, arg): desc for desc, arg in jobs}
+        bar.set_description(", ".join(list(pending.values())[:n_jobs]))
+        while pending:
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                pending.pop(fut)
+                fut.result()  # re-raises the job's error here
+                bar.update(1)
+            if pending:
+                bar.set_description(", ".join(list(pending.values())[:n_jobs]))
 
 
 def parse_overrides(items: Sequence[str]) -> tuple[dict[str, list[str]], dict[str, dict]]:

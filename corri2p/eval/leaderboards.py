@@ -132,6 +132,8 @@ def _table4(results: Sequence[MethodResult], protocol: dict[str, Any]) -> pd.Dat
             "network size (MB)": _round(a.get("size_mb"), 2),
             "parameters (M)": round(a["num_params"] / 1e6, 2) if "num_params" in a else None,
             "FLOPs (G)": _round(a.get("gflops"), 3),
+            # torch's counter counts a multiply-add as 2 FLOPs; the paper's figure matches MACs
+            "MACs (G)": _round(a["gflops"] / 2, 3) if "gflops" in a else None,
             "peak memory (MB)": _round(a.get("peak_memory_mb"), 1),
             "inference (ms)": round(1e3 * r.scores.summary.get("time_net_s", float("nan")), 2),
             "pose estimation (s)": round(r.scores.summary.get("time_solver_s", float("nan")), 4),
