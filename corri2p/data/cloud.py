@@ -34,7 +34,8 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
 
 def nearest_intensity(query: np.ndarray, points: np.ndarray, intensity: np.ndarray) -> np.ndarray:
     """Intensity of the nearest raw point for every query point (KD-tree), shape (M,)."""
-    _, idx = cKDTree(points).query(query, k=1)
+    # an unbalanced tree builds in half the time and answers 1-NN queries as fast
+    _, idx = cKDTree(points, balanced_tree=False, compact_nodes=False).query(query, k=1)
     return np.asarray(intensity)[idx]
 
 
