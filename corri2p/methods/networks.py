@@ -20,9 +20,9 @@ A density variant equal to the profile's CorrI2P (40960 points, k 32 at paper; 4
 cpu) resolves to the same config, hence the same run folder and training run:
 :func:`canonical_network` names it.
 
-At the ``cpu`` profile every network also gets :data:`CPU_BUDGET`: at most 12 batches of 8 per
-epoch (a network trains in about two minutes on 2 busy cores whatever the dataset size) and one
-torch thread (two OpenMP threads on 2 shared cores were 5x slower).
+At the ``cpu`` profile every network also gets :data:`CPU_BUDGET`: at most 25 batches of 8 per
+epoch, 250 steps in all (CorrI2P trains in about 2.7 minutes on one core whatever the dataset
+size) and one torch thread (two OpenMP threads on 2 shared cores were 5x slower).
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ __all__ = ["NetworkDef", "NETWORKS", "DENSITY", "CPU_BUDGET", "network_names",
 DENSITY: dict[int, tuple[int, int]] = {5120: (1024, 8), 10240: (2048, 8), 20480: (4096, 16),
                                        40960: (8192, 32)}
 PAPER_FULL_POINTS = 40960  # num_points=0 (every stored point) at the paper profile
-CPU_BUDGET: tuple[str, ...] = ("max_steps_per_epoch=12", "threads=1", "val.every_epochs=5",
+CPU_BUDGET: tuple[str, ...] = ("max_steps_per_epoch=25", "threads=1", "val.every_epochs=5",
                                "val.max_pairs=8")
 
 
