@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 
 from ..methods.spec import MethodSpec
+from .figures import finish_figure
 from .score import Scores
 
 __all__ = ["MethodResult", "write_leaderboards", "write_root_index", "TABLES"]
@@ -190,14 +191,7 @@ def _fig_registration_recall(results: Sequence[MethodResult], path: Path) -> Pat
         ax[1].plot(c["reg_rre_thresholds"], c["reg_recall_rre"], label=r.spec.label)
     ax[0].set(xlabel="RTE threshold (m)", ylabel="registration recall", ylim=(0, 1.02))
     ax[1].set(xlabel="RRE threshold (deg)", ylabel="registration recall", ylim=(0, 1.02))
-    for a in ax:
-        a.grid(alpha=0.3)
-        a.legend()
-    fig.suptitle("Fig. 6: registration recall")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return finish_figure(fig, ax, "Fig. 6: registration recall", path, legend=True)
 
 
 def _fig_matching_recall(results: Sequence[MethodResult], path: Path) -> Path | None:
@@ -219,15 +213,8 @@ def _fig_matching_recall(results: Sequence[MethodResult], path: Path) -> Path | 
     ax[0].set(xlabel="τ1 inlier distance (cells)", ylabel="R_pair")
     ax[1].set(xlabel="τ1 inlier distance (cells)", ylabel=f"R_frag (τ2 = {TAU2_AT:g})")
     ax[2].set(xlabel="τ2 inlier ratio", ylabel=f"R_frag (τ1 = {TAU1_AT:g} cell)")
-    for a in ax:
-        a.set_ylim(0, 1.02)
-        a.grid(alpha=0.3)
-        a.legend()
-    fig.suptitle("Fig. 7a: feature-matching recall")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return finish_figure(fig, ax, "Fig. 7a: feature-matching recall", path, legend=True,
+                         ylim=(0, 1.02))
 
 
 def _fig_histograms(results: Sequence[MethodResult], path: Path) -> Path | None:
@@ -247,14 +234,8 @@ def _fig_histograms(results: Sequence[MethodResult], path: Path) -> Path | None:
                    label=r.spec.label, linewidth=1.5)
     ax[0].set(xlabel="RTE (m)", ylabel="% of test pairs")
     ax[1].set(xlabel="RRE (deg)", ylabel="% of test pairs")
-    for a in ax:
-        a.grid(alpha=0.3)
-        a.legend()
-    fig.suptitle("Fig. 8: error histograms (successful pairs, RTE < 5 m and RRE < 10°)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return finish_figure(fig, ax, "Fig. 8: error histograms (successful pairs, RTE < 5 m and "
+                         "RRE < 10°)", path, legend=True)
 
 
 def write_leaderboards(results: Sequence[MethodResult], out: str | Path,

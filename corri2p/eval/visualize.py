@@ -10,6 +10,7 @@ import numpy as np
 
 from ..data.pairs import PairFile
 from ..geometry import in_image_mask, project, scale_intrinsics, transform_points
+from .figures import finish_figure
 from .predictions import read_predictions
 
 __all__ = ["overlap_examples"]
@@ -68,14 +69,8 @@ def overlap_examples(results: Sequence, test_file: Path, out: Path, k: int = 3) 
                 if row == 0:
                     ax.set_title(f"{label}: predicted overlap cells (green); in-image points "
                                  "found (lime) / missed (red)", fontsize=7)
-        for a in axes.ravel():
-            a.axis("off")
-        fig.suptitle("Fig. 9: overlap detection on test pairs")
-        fig.tight_layout()
-        path = out / "fig9_overlap_examples.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
+        written.append(finish_figure(fig, axes, "Fig. 9: overlap detection on test pairs",
+                                     out / "fig9_overlap_examples.png", axis_off=True))
 
     if corr:
         cols = len(corr)
@@ -103,12 +98,6 @@ def overlap_examples(results: Sequence, test_file: Path, out: Path, k: int = 3) 
                                      f"{ok.mean() if len(ok) else 0:.0%} correct", fontsize=7)
                 ax.set_xlim(-0.5, W - 0.5)
                 ax.set_ylim(H - 0.5, -0.5)
-        for a in axes.ravel():
-            a.axis("off")
-        fig.suptitle("Fig. 10: 2D-3D correspondences on test pairs")
-        fig.tight_layout()
-        path = out / "fig10_correspondences.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
+        written.append(finish_figure(fig, axes, "Fig. 10: 2D-3D correspondences on test pairs",
+                                     out / "fig10_correspondences.png", axis_off=True))
     return written

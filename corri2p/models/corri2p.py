@@ -15,7 +15,7 @@ from .pointnet import SONetEncoder, sample_nodes
 from .registry import register_model
 from .resnet import ResNetEncoder
 
-__all__ = ["CorrI2P", "build_encoders", "prepare_nodes"]
+__all__ = ["CorrI2P", "build_encoders", "prepare_nodes", "encode_pair"]
 
 
 def build_encoders(conf: Any) -> tuple[ResNetEncoder, SONetEncoder]:
@@ -38,6 +38,21 @@ def prepare_nodes(batch: dict, conf: Any, generator: torch.Generator | None = No
     node_a = sample_nodes(pts, pe.num_node_a, pe.node_pool_factor, generator)
     node_b = sample_nodes(pts, pe.num_node_b, pe.node_pool_factor, generator)
     return node_a, node_b
+
+
+def encode_pair(model: nn.Module, batch: dict, generator: torch.Generator | None = None
+                ) -> tuple[dict, Any, torch.Tensor, torch.Tensor]:
+    """Check the image size, draw the point nodes and run both encoders of ``model`` (which has
+    ``image_hw``, ``conf``, ``img_encoder`` and ``pc_encoder``): returns (image features, point
+    features, node_a, node_b), shared by every network built on these slots."""
+    image = batch["image"]
+    if tuple(image.shape[-2:]) != model.image_hw:
+        raise ValueError(f"model built for images {model.image_hw}, got "
+                         f"{tuple(image.shape[-2:])}")
+    node_a, node_b = prepare_nodes(batch, model.conf, generator)
+    img = model.img_encoder(image)
+    pc = model.pc_encoder(batch["points"], batch["intensity"], batch["normals"], node_a, node_b)
+    return img, pc, node_a, node_b
 
 
 @register_model("corri2p")
@@ -77,13 +92,8 @@ class CorrI2P(nn.Module):
 
     def forward(self, batch: dict, generator: torch.Generator | None = None
                 ) -> dict[str, torch.Tensor]:
-        image, points = batch["image"], batch["points"]
-        if tuple(image.shape[-2:]) != self.image_hw:
-            raise ValueError(f"model built for images {self.image_hw}, got "
-                             f"{tuple(image.shape[-2:])}")
-        node_a, node_b = prepare_nodes(batch, self.conf, generator)
-        img = self.img_encoder(image)
-        pc = self.pc_encoder(points, batch["intensity"], batch["normals"], node_a, node_b)
+        points = batch["points"]
+        img, pc, node_a, node_b = encode_pair(self, batch, generator)
         to_points, to_image = self.fusion(img, pc)
         img_map = self.img_decoder(img, to_image)
         pc_map = self.pc_decoder(points, pc, to_points,

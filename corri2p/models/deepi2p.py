@@ -14,7 +14,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from .corri2p import build_encoders, prepare_nodes
+from .corri2p import build_encoders, encode_pair
 from .decoders import PointDecoder
 from .fusion import I2PAF
 from .heads import ClassHead
@@ -67,13 +67,8 @@ class DeepI2P(nn.Module):
 
     def forward(self, batch: dict, generator: torch.Generator | None = None
                 ) -> dict[str, torch.Tensor]:
-        image, points = batch["image"], batch["points"]
-        if tuple(image.shape[-2:]) != self.image_hw:
-            raise ValueError(f"model built for images {self.image_hw}, got "
-                             f"{tuple(image.shape[-2:])}")
-        node_a, node_b = prepare_nodes(batch, self.conf, generator)
-        img = self.img_encoder(image)
-        pc = self.pc_encoder(points, batch["intensity"], batch["normals"], node_a, node_b)
+        points = batch["points"]
+        img, pc, node_a, node_b = encode_pair(self, batch, generator)
         pc_map = self.pc_decoder(points, pc, self.i2p(pc, img), img["global"])
         frustum = self.frustum_head(pc_map)
         return {

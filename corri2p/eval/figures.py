@@ -1,0 +1,31 @@
+"""Shared figure plumbing for the leaderboards (matplotlib, imported lazily)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["finish_figure"]
+
+
+def finish_figure(fig: Any, axes: Any, title: str, path: Path, legend: bool = False,
+                  ylim: tuple[float, float] | None = None, axis_off: bool = False) -> Path:
+    """Common end of every figure: grid / legend (or no axes), title, layout, PNG, close."""
+    import matplotlib.pyplot as plt
+
+    for a in np.ravel(axes):
+        if axis_off:
+            a.axis("off")
+            continue
+        if ylim is not None:
+            a.set_ylim(*ylim)
+        a.grid(alpha=0.3)
+        if legend:
+            a.legend()
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
