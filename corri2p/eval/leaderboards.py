@@ -39,8 +39,11 @@ class MethodResult:
 
 
 def _pm(mean: float, std: float) -> str:
+    """``mean ± std`` with 2 decimals (scientific beyond 1e4: wild estimates of failed pairs)."""
     if not np.isfinite(mean):
         return "n/a"
+    if max(abs(mean), abs(std)) >= 1e4:
+        return f"{mean:.2e} ± {std:.2e}"
     return f"{mean:.2f} ± {std:.2f}"
 
 
@@ -74,8 +77,8 @@ def _accuracy_cols(s: Scores) -> dict[str, Any]:
         "RTE all (m)": _pm(a["rte_mean"], a["rte_std"]),
         "RRE all (deg)": _pm(a["rre_mean"], a["rre_std"]),
         "acc. (2 m, 5°)": round(a["accuracy"], 3),
-        "RTE / RRE all median": f"{s.summary['rte_median']:.2f} m / "
-                                f"{s.summary['rre_median']:.2f}°",
+        "RTE / RRE all median": f"{s.summary['rte_median']:.3g} m / "
+                                f"{s.summary['rre_median']:.3g}°",
         "RRE geodesic all (deg)": round(s.summary["rre_geodesic_mean"], 2),
         "pairs": s.summary["n_pairs"],
     }
