@@ -27,6 +27,9 @@ class InputError(Corri2pError):
         self.problem = problem
         super().__init__(f"{self.path}: {problem}")
 
+    def __reduce__(self):  # picklable, so it crosses process pools intact
+        return (type(self), (self.path, self.problem))
+
 
 F = TypeVar("F", bound=Callable[..., object])
 

@@ -108,7 +108,25 @@ def network_train_conf(key: str, profile: str, data_dir: str = "",
               *d.profile_overrides.get(profile, ())]
     if data_dir:
         layers.append(f"data={data_dir}")
+        hw = _data_crop_hw(data_dir)
+        if hw is not None:  # the network is built for the data's images (nuScenes: 80x160)
+            layers.append(f"model.image_hw=[{hw[0]},{hw[1]}]")
     return build_train_conf(d.method, profile, [*layers, *overrides])
+
+
+def _data_crop_hw(data_dir: str) -> tuple[int, int] | None:
+    """The image size a prepared folder's pairs are cropped to (``crop_hw`` of its files)."""
+    from pathlib import Path
+
+    from ..data.pairs import PairFile
+
+    for name in ("train.h5", "test.h5"):
+        path = Path(data_dir) / name
+        if path.is_file():
+            with PairFile(path) as f:
+                hw = f.attrs.get("crop_hw", f.attrs.get("image_hw"))
+            return int(hw[0]), int(hw[1])
+    return None
 
 
 def canonical_network(key: str, profile: str) -> str:
