@@ -108,3 +108,15 @@ def test_bad_arguments(tiny_data, tmp_path):
         parse_overrides(["lr=1"])
     net, meth = parse_overrides(["net.corri2p.lr=0.5", "method.corri2p.score_threshold=0.8"])
     assert net == {"corri2p": ["lr=0.5"]} and meth == {"corri2p": {"score_threshold": 0.8}}
+
+
+def test_networks_take_the_image_size_of_their_data(tmp_path):
+    from factories import ATTRS, make_pair
+
+    from corri2p.data.pairs import write_pairs
+    from corri2p.methods import network_train_conf
+
+    write_pairs(tmp_path / "train.h5", [make_pair(0), make_pair(1)], ATTRS)  # crop 16x32
+    for key in ("corri2p", "deepi2p"):
+        assert list(network_train_conf(key, "cpu", str(tmp_path)).model.image_hw) == [16, 32]
+        assert list(network_train_conf(key, "cpu").model.image_hw) == [80, 256]
