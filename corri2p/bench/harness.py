@@ -92,6 +92,14 @@ def prepare_dataset(conf: BenchConf) -> Path:
     return out
 
 
+def _relative(path: Path) -> str:
+    """``path`` relative to the working directory when below it (for committed outputs)."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
 def _raw_present(raw: Path) -> bool:
     return (raw / "synth.json").exists() and ((raw / "sequences").is_dir() or
                                               any(raw.glob("v1.0-*")))
@@ -215,7 +223,7 @@ def run_benchmark(conf: BenchConf) -> Path:
         write_root_index(lb.parent)
     (lb / "run.json").write_text(json.dumps({
         "methods": [r.spec.name for r in results], "profile": conf.profile,
-        "data": str(data), "seconds": round(time.perf_counter() - t0, 1),
+        "data": _relative(data), "seconds": round(time.perf_counter() - t0, 1),
     }, indent=2))
     bar.update(1)
     bar.close()
