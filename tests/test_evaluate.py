@@ -120,3 +120,24 @@ def test_evaluate_cli(test_file, tmp_path):
                            "--predictions", str(tmp_path / "none.h5"), "--data",
                            str(test_file.parent)], capture_output=True, text=True)
     assert proc.returncode == 2 and "no such predictions file" in proc.stderr
+
+
+def test_density_table_rows_state_the_profile_point_count(test_file, tmp_path):
+    from corri2p.eval.leaderboards import MethodResult, write_leaderboards
+    from corri2p.methods import select
+
+    ids, T = _gt(test_file)
+    scores = score_file(write_predictions(tmp_path / "p.h5", [
+        {"pair_id": i, "T_est": t} for i, t in zip(ids, T)], {}), test_file)
+    results = [MethodResult(spec, scores) for spec in select(["table3"])]
+    protocol = {"dataset": "unit", "paper_key": "kitti", "perturbation": "p", "points": N,
+                "image": "16x32", "profile": "cpu"}
+    write_leaderboards(results, tmp_path / "lb", protocol)
+    import pandas as pd
+
+    t3 = pd.read_csv(tmp_path / "lb" / "table3_density.csv")
+    assert list(t3["# points"]) == [1024, 2048, 4096, 8192]
+    assert list(t3["paper # points"]) == [5120, 10240, 20480, 40960]
+    assert list(t3["kNN k"]) == [8, 8, 16, 32]
+    assert set(t3["paper RTE (m)"]) == {"1.19 ± 0.87", "1.08 ± 0.83", "0.93 ± 0.77",
+                                        "0.74 ± 0.65"}

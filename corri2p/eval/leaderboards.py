@@ -118,7 +118,8 @@ def _table2(results: Sequence[MethodResult], protocol: dict[str, Any]) -> pd.Dat
 def _table3(results: Sequence[MethodResult], protocol: dict[str, Any]) -> pd.DataFrame:
     def lead(s: MethodSpec) -> dict[str, Any]:
         t = s.table.get("table3", {})
-        return {"# points": t.get("points"), "kNN k": t.get("k"),
+        points = t.get("points_by_profile", {}).get(protocol["profile"], t.get("points"))
+        return {"# points": points, "kNN k": t.get("k"),
                 "paper # points": t.get("paper_points"), "method": s.name}
 
     return _accuracy_table(results, protocol, "table3", lead, sort="# points")
