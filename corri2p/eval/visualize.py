@@ -67,10 +67,11 @@ def overlap_examples(results: Sequence, test_file: Path, out: Path, k: int = 3) 
                 ax.set_xlim(-0.5, W - 0.5)
                 ax.set_ylim(H - 0.5, -0.5)
                 if row == 0:
-                    ax.set_title(f"{label}: predicted overlap cells (green); in-image points "
-                                 "found (lime) / missed (red)", fontsize=7)
-        written.append(finish_figure(fig, axes, "Fig. 9: overlap detection on test pairs",
-                                     out / "fig9_overlap_examples.png", axis_off=True))
+                    ax.set_title(label, fontsize=8)
+        title = ("Fig. 9: overlap detection on test pairs (dark green: predicted overlap cells; "
+                 "in-image points found: lime, missed: red)")
+        written.append(finish_figure(fig, axes, title, out / "fig9_overlap_examples.png",
+                                     axis_off=True))
 
     if corr:
         cols = len(corr)
@@ -93,11 +94,12 @@ def overlap_examples(results: Sequence, test_file: Path, out: Path, k: int = 3) 
                     # back to image pixels: u = stride (u_grid + 0.5) - 0.5
                     px = stride * (uv_m + 0.5) - 0.5
                     ax.scatter(px[:, 0], px[:, 1], s=0.6, c=np.where(ok, "lime", "red"))
-                    if row == 0:
-                        ax.set_title(f"{label}: matches (lime < 1 cell, red wrong); "
-                                     f"{ok.mean() if len(ok) else 0:.0%} correct", fontsize=7)
+                    ax.set_title(f"{label}: {ok.mean() if len(ok) else 0:.0%} correct",
+                                 fontsize=8)
                 ax.set_xlim(-0.5, W - 0.5)
                 ax.set_ylim(H - 0.5, -0.5)
-        written.append(finish_figure(fig, axes, "Fig. 10: 2D-3D correspondences on test pairs",
-                                     out / "fig10_correspondences.png", axis_off=True))
+        title = ("Fig. 10: 2D-3D correspondences on test pairs (lime: matched cell within 1 cell "
+                 "of the truth, red: wrong)")
+        written.append(finish_figure(fig, axes, title, out / "fig10_correspondences.png",
+                                     axis_off=True))
     return written
