@@ -63,6 +63,10 @@ class PrepResult:
     skipped: list[dict[str, str]]
     finished: bool  # False for a shard run that left tasks to other shards
     seconds: float
+    # wall seconds of the stages of this run: "process" (the frames it ran, in the pool) and
+    # "assemble" (writing the pair files from the staged frames)
+    timings: dict[str, float] = field(default_factory=dict)
+    processed: int = 0  # frames processed by this run (not taken from an earlier one)
 
     @property
     def outputs(self) -> dict[str, Path]:
@@ -142,6 +146,14 @@ def _run_one(process: Callable, task: Task, params: Mapping[str, Any], staging: 
     return task.task_id, len(pairs), None
 
 
+def _init_worker() -> None:
+    """One thread per worker process: OpenMP and BLAS via the environment (set before the
+    spawn), OpenCV's own pool here."""
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
 def _is_staged(staging: Path, task: Task) -> bool:
     sid = _safe_id(task.task_id)
     return any((staging / f"{sid}{ext}").exists() for ext in (".npz", ".skip.json",
@@ -214,7 +226,8 @@ def _execute(
         saved = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
         os.environ.update(OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
         try:
-            with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+            with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
+                                     initializer=_init_worker) as pool:
                 pending = set()
                 queue = list(tasks)
                 while queue or pending:
@@ -350,7 +363,9 @@ def run_prep(
         print(f"resuming: {len(mine) - len(todo)} of {len(mine)} frames already done",
               file=sys.stderr)
     shard_desc = desc if num_shards == 1 else f"{desc} [shard {shard_index + 1}/{num_shards}]"
+    t_process = time.perf_counter()
     _execute(process, todo, params, staging, workers, shard_desc)
+    timings = {"process": time.perf_counter() - t_process}
 
     missing = [t for t in tasks if not _is_staged(staging, t)]
     skipped = []
@@ -366,8 +381,10 @@ def run_prep(
     for f in sorted(staging.glob("*.filtered.json")):
         reason = json.loads(f.read_text())["reason"]
         filtered[reason] = filtered.get(reason, 0) + 1
+    t_assemble = time.perf_counter()
     counts = _assemble(out, staging, tasks, attrs, crop_hw, compression)
     poses = _write_test_poses(out)
+    timings["assemble"] = time.perf_counter() - t_assemble
     outputs = [out / f"{s}.h5" for s in counts if (out / f"{s}.h5").exists()]
     if poses is not None:
         outputs.append(poses)
@@ -391,7 +408,8 @@ def run_prep(
     if not any(counts.values()):
         raise Corri2pError(f"{out}: no pair was kept (filtered: {filtered or 'none'}; "
                            f"skipped: {len(skipped)}); see {out / 'manifest.json'}")
-    result = PrepResult(out, counts, skipped, True, time.perf_counter() - t0)
+    result = PrepResult(out, counts, skipped, True, time.perf_counter() - t0, timings,
+                        len(todo))
     if skipped and not allow_skips:
         raise SkippedFramesError(skipped, out)
     return result
