@@ -106,16 +106,19 @@ def _raw_present(raw: Path) -> bool:
 
 
 def _data_fingerprint(data: Path) -> str:
+    """What the caches depend on of the prepared data: the prep manifest's checksums, or (a
+    folder made elsewhere) the files' sizes and modification times."""
     manifest = data / "manifest.json"
     if manifest.exists():
-        return json.loads(manifest.read_text())["checksums"].get("train.h5", "") + json.loads(
-            manifest.read_text())["checksums"].get("test.h5", "")
-    return f"{(data / 'train.h5').stat().st_size}-{(data / 'test.h5').stat().st_mtime_ns}"
+        sums = json.loads(manifest.read_text())["checksums"]
+        return sums.get("train.h5", "") + sums.get("test.h5", "")
+    stats = [(data / n).stat() for n in ("train.h5", "test.h5") if (data / n).exists()]
+    return "-".join(f"{st.st_size}:{st.st_mtime_ns}" for st in stats)
 
 
 @dataclass
 class _Stage:
-    kind: str  # train | predict | score
+    kind: str  # train | predict
     name: str
 
 
@@ -124,7 +127,7 @@ def run_benchmark(conf: BenchConf) -> Path:
     from ..eval.leaderboards import MethodResult, write_leaderboards, write_root_index
     from ..eval.predictions import read_predictions
     from ..eval.score import score_predictions
-    from ..methods import network_train_conf, select
+    from ..methods import NETWORKS, network_train_conf, select
 
     if conf.dataset not in DATASETS:
         raise Corri2pError(f"unknown dataset {conf.dataset!r}; known: {', '.join(DATASETS)}")
@@ -137,8 +140,6 @@ def run_benchmark(conf: BenchConf) -> Path:
 
     # resolve every cache key first, so the progress bar knows the work ahead; networks with
     # the same training identity (e.g. a density variant equal to CorrI2P) share one run
-    from ..methods import NETWORKS
-
     keys = sorted({k for spec in specs for k in spec.networks}, key=list(NETWORKS).index)
     networks: dict[str, tuple[Any, Path]] = {}
     by_hash: dict[str, Path] = {}
