@@ -73,6 +73,18 @@ def _bounds(P: int, conf: dict) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
+def _start(problem: ClassificationProblem, mode: str, conf: dict
+           ) -> tuple[FrustumCost, float, np.ndarray, np.ndarray, np.ndarray] | None:
+    """What both solvers start from: the cost, the initial yaw, the restarts' parameters and
+    the bounds (None when no point is predicted in)."""
+    built = build_cost(problem, mode, conf["front_margin"])
+    if built is None:
+        return None
+    cost, yaw0 = built
+    lo, hi = _bounds(cost.n_params, conf)
+    return cost, yaw0, restart_params(yaw0, mode, conf), lo, hi
+
+
 def _result(cost: FrustumCost, x: np.ndarray, c: float, iterations: int, mode: str,
             info: dict) -> PoseResult:
     T = params_to_T(x, mode)
@@ -104,12 +116,10 @@ class InverseProjectionReference(PoseSolver):
 
     def _solve(self, problem: ClassificationProblem) -> PoseResult:
         c = self.conf
-        built = build_cost(problem, self.mode, c["front_margin"])
-        if built is None:
+        start = _start(problem, self.mode, c)
+        if start is None:
             return PoseResult.failure("no predicted-in points")
-        cost, yaw0 = built
-        X0 = restart_params(yaw0, self.mode, c)
-        lo, hi = _bounds(cost.n_params, c)
+        cost, yaw0, X0, lo, hi = start
         fun, jac = self._fun_jac(cost)
         best_x, best_c, nfev, costs = None, np.inf, 0, []
         for x0 in X0:
@@ -284,12 +294,10 @@ class InverseProjection(PoseSolver):
 
     def _solve(self, problem: ClassificationProblem) -> PoseResult:
         c = self.conf
-        built = build_cost(problem, self.mode, c["front_margin"])
-        if built is None:
+        start = _start(problem, self.mode, c)
+        if start is None:
             return PoseResult.failure("no predicted-in points")
-        cost, yaw0 = built
-        X = restart_params(yaw0, self.mode, c)
-        lo, hi = _bounds(cost.n_params, c)
+        cost, yaw0, X, lo, hi = start
         alphas = tuple(c["alphas"])
         rng = np.random.default_rng([int(c["seed"]), 1])
         perm_in = rng.permutation(len(cost.points_in))

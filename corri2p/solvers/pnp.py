@@ -87,6 +87,12 @@ def refine_gauss_newton(problem: CorrespondenceProblem, T_cam_pc: np.ndarray,
     return T
 
 
+def _seed_opencv(seed: int | None) -> None:
+    """Seed OpenCV's RANSAC sampling (None leaves it as it is)."""
+    if seed is not None:
+        cv2.setRNGSeed(int(seed))
+
+
 def _finish(problem: CorrespondenceProblem, rvec, tvec, threshold: float, refine: str,
             iterations: int, info: dict, refine_max_points: int | None = None,
             seed: int | None = 0) -> PoseResult:
@@ -133,8 +139,7 @@ class EPnPRansacPaper(PoseSolver):
         c = self.conf
         if p.n < 4:
             return PoseResult.failure("fewer than 4 correspondences")
-        if c["seed"] is not None:
-            cv2.setRNGSeed(int(c["seed"]))
+        _seed_opencv(c["seed"])
         ok, rvec, tvec, inl = cv2.solvePnPRansac(
             p.xyz, p.uv, p.K, None, iterationsCount=int(c["iterations"]),
             reprojectionError=float(c["threshold"]), confidence=float(c["confidence"]),
@@ -175,8 +180,7 @@ class OpenCVUsac(PoseSolver):
         c = self.conf
         if p.n < 4:
             return PoseResult.failure("fewer than 4 correspondences")
-        if c["seed"] is not None:
-            cv2.setRNGSeed(int(c["seed"]))
+        _seed_opencv(c["seed"])
         try:
             out = self._ransac(p)
         except cv2.error as e:
