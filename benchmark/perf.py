@@ -4,6 +4,7 @@
     python benchmark/perf.py prep      [options]   # prep frames/s per worker, 1 -> 2 workers
     python benchmark/perf.py solvers   [options]   # pose solvers: time and success
     python benchmark/perf.py model     [options]   # network size, FLOPs, inference, training
+    python benchmark/perf.py curve     [options]   # CorrI2P registration vs training steps
 """
 
 from __future__ import annotations
@@ -16,7 +17,8 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 
-COMMANDS = {"prep": "perf_prep", "solvers": "perf_solvers", "model": "perf_model"}
+COMMANDS = {"prep": "perf_prep", "solvers": "perf_solvers", "model": "perf_model",
+            "curve": "perf_curve"}
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -57,6 +57,42 @@ def machine_scaling(n: int = 15_000_000, repeats: int = 3) -> float:
     return statistics.median(out)
 
 
+def step_times(root: Path, preset: str = "kitti", frames: int = 10) -> dict[str, float]:
+    """Milliseconds per frame of each step of :func:`corri2p.data.kitti.process_frame` at
+    ``preset`` (one thread, the first ``frames`` frames), plus the exact 30-nearest-neighbour
+    query alone (scipy's cKDTree, the search inside normal estimation): the floor of any exact
+    normal estimator with the protocol's neighbourhood."""
+    from scipy.spatial import cKDTree
+
+    from corri2p.data.cloud import estimate_normals, nearest_intensity, voxel_downsample
+    from corri2p.data.image import read_image
+
+    conf = load_preset(preset)
+    tasks = kitti.list_tasks(root)[:frames]
+    acc: dict[str, float] = {}
+
+    def timed(name: str, fn, *a):
+        t = time.perf_counter()
+        out = fn(*a)
+        acc[name] = acc.get(name, 0.0) + (time.perf_counter() - t) * 1e3 / len(tasks)
+        return out
+
+    voxels = 0
+    for task in tasks:
+        seq = Path(task.payload["root"]) / "sequences" / task.payload["seq"]
+        frame = task.payload["frame"]
+        scan = timed("read_scan", kitti.read_scan, seq / "velodyne" / f"{frame}.bin")
+        pts = timed("voxel", voxel_downsample, scan[:, :3], conf.voxel_size)
+        voxels += len(pts) / len(tasks)
+        timed("intensity", nearest_intensity, pts, scan[:, :3], scan[:, 3])
+        timed("normals_open3d", estimate_normals, pts, conf.normal_radius, conf.normal_max_nn)
+        timed("knn_scipy", lambda q: cKDTree(q, balanced_tree=False, compact_nodes=False).query(
+            q, k=conf.normal_max_nn, distance_upper_bound=conf.normal_radius), pts)
+        for cam in kitti.CAMERAS:
+            timed("png_decode", read_image, seq / cam / f"{frame}.png")
+    return {"voxels_per_frame": round(voxels), **{k: round(v, 1) for k, v in acc.items()}}
+
+
 def main(argv: list[str] | None = None) -> Path:
     p = argparse.ArgumentParser(prog="perf.py prep", description=__doc__)
     p.add_argument("--root", type=Path, default=None,
@@ -94,6 +130,13 @@ def main(argv: list[str] | None = None) -> Path:
                          "assemble_s": round(t["assemble_s"], 2),
                          "cpus": os.cpu_count()})
             print(rows[-1])
+    steps = step_times(root, args.presets[0])
+    one = rows[0]  # the first preset at the first worker count
+    steps["frame_total"] = round(1e3 * one["process_s"] / one["frames"] / one["workers"], 1)
+    steps["rest"] = round(steps["frame_total"] - sum(
+        v for k, v in steps.items() if k not in ("voxels_per_frame", "knn_scipy",
+                                                 "frame_total")), 1)
+    print("ms per frame by step:", steps)
     ceiling = machine_scaling()
     print(f"reference: a pure CPU loop scales {ceiling:.2f}x from 1 to 2 processes")
     df = pd.DataFrame(rows)
@@ -104,9 +147,20 @@ def main(argv: list[str] | None = None) -> Path:
           "`process_*`: the frame-processing stage alone (the pool); `assemble_s`: writing the "
           "pair files from the staged frames (serial). One thread per worker.\n\n"
           f"For reference: a pure-Python CPU loop in 2 processes ran {ceiling:.2f}x as fast as "
-          "in one on this machine in the same run (its 2 vCPUs do not scale linearly; "
-          "1.5-1.85x seen); the prep's memory-heavy steps (KD-trees, normals, array copies) "
-          "scale less.\n\n"
-          + df.to_markdown(index=False) + "\n")
+          "in one on this machine in the same run (1.5-2.0x seen across runs; "
+          "the 2 vCPUs are shared); the prep's memory-heavy steps (KD-trees, normals, array "
+          "copies) scale less.\n\n"
+          + df.to_markdown(index=False) + "\n\n"
+          f"## Where a frame's time goes ({args.presets[0]} preset, ms per frame, one thread)\n\n"
+          "`knn_scipy` is the exact 30-nearest-neighbour search within 0.6 m alone "
+          "(scipy's cKDTree, batched), the search inside normal estimation "
+          "(`normals_open3d`, which searches the same neighbourhood, is faster still). "
+          "`frame_total` is the frame time of the process stage (first row above); `rest` is "
+          "what the listed steps leave of it (sampling and transforming both pairs, image "
+          "resize, staging). At 8 frames/s a frame has 125 ms in all: the steps other than "
+          "normal estimation alone take about that, so no exact normal estimator can reach "
+          "the target on this machine.\n\n"
+          + pd.DataFrame([steps]).to_markdown(index=False) + "\n")
+    pd.DataFrame([steps]).to_csv(args.out / "prep_steps.csv", index=False)
     (args.out / "prep.md").write_text(md)
     return args.out / "prep.csv"
