@@ -1,0 +1,43 @@
+"""The benchmark scripts run and write what they promise (tiny sizes; no timing asserted)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmark"))
+
+import perf_curve  # noqa: E402
+import perf_prep  # noqa: E402
+
+from corri2p.data import kitti  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def data(synth_kitti_root, tmp_path_factory):
+    out = tmp_path_factory.mktemp("perf") / "prepared"
+    kitti.prepare(synth_kitti_root, out, preset="kitti-cpu", workers=0)
+    return out
+
+
+def test_prep_step_times(synth_kitti_root):
+    steps = perf_prep.step_times(synth_kitti_root, "kitti-cpu", frames=2)
+    assert steps["voxels_per_frame"] > 0
+    for k in ("read_scan", "voxel", "intensity", "normals_open3d", "knn_scipy", "png_decode"):
+        assert steps[k] > 0
+
+
+def test_learning_curve_writes_table_and_figure(data, tmp_path):
+    out = tmp_path / "lb"
+    csv = perf_curve.main(["--data", str(data), "--chunk", "1", "--epochs", "2", "--pairs", "2",
+                           "--run", str(tmp_path / "run"), "--out", str(out),
+                           "max_steps_per_epoch=1", "batch_size=2"])
+    df = pd.read_csv(csv)
+    assert list(df.steps) == [1, 2]
+    assert {"desc_loss", "r_pair_1cell", "uniform_1cell", "success_5m_10deg",
+            "accuracy_2m_5deg"} <= set(df.columns)
+    assert (df.pairs == 2).all()
+    assert (out / "curve.md").is_file() and (out / "curve.png").stat().st_size > 0
