@@ -1,5 +1,6 @@
 """The harness end to end on tiny synthetic KITTI with two methods, and its caches."""
 
+import json
 from pathlib import Path
 
 import pandas as pd
@@ -61,6 +62,10 @@ def test_every_table_and_figure(first_run):
         assert len(pp) == 6 and {"rte_m", "rre_deg", "success_2m_5deg"} <= set(pp.columns)
     index = (lb / "README.md").read_text()
     assert "table1_registration.md" in index and "fig6_registration_recall.png" in index
+    # the training overrides of the run are stated beside its results, once
+    assert index.count("## Overrides of the `cpu` profile") == 1
+    assert f"- `net.corri2p`: `{TINY[0]}`" in index
+    assert json.loads((lb / "run.json").read_text())["net_overrides"]["corri2p"] == list(TINY)
 
 
 def _mtimes(root: Path) -> dict[str, int]:

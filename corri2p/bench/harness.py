@@ -220,12 +220,21 @@ def run_benchmark(conf: BenchConf) -> Path:
     }
     lb = Path(conf.leaderboards) if conf.leaderboards else leaderboards_dir() / conf.dataset
     write_leaderboards(results, lb, protocol, test_file)
-    if not conf.leaderboards:
+    if conf.net_overrides or conf.method_overrides:  # say what differs from the profile
+        lines = [f"- `net.{k}`: {', '.join(f'`{v}`' for v in vs)}"
+                 for k, vs in sorted(conf.net_overrides.items())]
+        lines += [f"- `method.{k}`: {', '.join(f'`{o}={v}`' for o, v in opts.items())}"
+                  for k, opts in sorted(conf.method_overrides.items())]
+        with open(lb / "README.md", "a") as f:
+            f.write(f"\n## Overrides of the `{conf.profile}` profile\n\n"
+                    + "\n".join(lines) + "\n")
+    if lb.resolve().parent == leaderboards_dir().resolve():  # a folder of the suite's index
         write_root_index(lb.parent)
     (lb / "run.json").write_text(json.dumps({
         "methods": [r.spec.name for r in results], "profile": conf.profile,
         "data": _relative(data), "seconds": round(time.perf_counter() - t0, 1),
-    }, indent=2))
+        "net_overrides": conf.net_overrides, "method_overrides": conf.method_overrides,
+    }, indent=2, default=str))
     bar.update(1)
     bar.close()
     return lb
