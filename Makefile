@@ -16,7 +16,7 @@ all: help
 help:
 	@echo "make bench   install, generate synthetic data, prep, train, evaluate, write leaderboards"
 	@echo "make test    install if needed, run the test suite"
-	@echo "make bench-long  Tables I and II with 8x the training (2000 steps a network, ~1 hour)"
+	@echo "make bench-long  Tables I and II with 8x the training (2000 steps a network, ~50 min)"
 	@echo "make lint    ruff"
 
 system-deps:
@@ -50,7 +50,7 @@ bench: install
 # Tables I and II on synthetic KITTI with the networks they need (corri2p, corri2p_desc, deepi2p)
 # trained 8x longer than `make bench` (80 epochs of 25 steps, 2000 steps of 8 at a constant
 # lr; DeepI2P halves it at epoch 64 as at 20 of the paper's 25): registration emerges there
-# (leaderboards/perf/curve.md). About an hour on 2 cores.
+# (leaderboards/perf/curve.md). 47 minutes on 2 cores.
 LONG_NETS := corri2p corri2p_desc deepi2p
 LONG := $(foreach n,$(LONG_NETS),net.$(n).epochs=80 net.$(n).val.every_epochs=20) \
 	net.corri2p.lr_step_epochs=80 net.corri2p_desc.lr_step_epochs=80 net.deepi2p.lr_step_epochs=64

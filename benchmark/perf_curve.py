@@ -4,7 +4,7 @@ the ``cpu`` profile, on the embedded synthetic KITTI (or ``--data``); writes
 
 The network trains with the cpu profile (batch 8, at most 25 batches an epoch, one thread) at a
 constant learning rate, in chunks of ``--chunk`` epochs; after each chunk the method
-``corri2p`` predicts the first ``--pairs`` test pairs and pass two scores them. Columns: the
+``corri2p`` predicts the first ``--pairs`` test pairs and the second pass scores them. Columns: the
 mean training losses of the chunk's last epoch, feature-matching recall ``R_pair`` at
 ``tau1`` = 1, 3 and 5 cells (with the level of matches drawn uniformly over the grid),
 overlap F2, and the share of pairs within 5 m / 10 deg and 2 m / 5 deg. ``make bench`` trains
@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -25,16 +26,13 @@ import pandas as pd
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from corri2p.bench.harness import BenchConf, prepare_dataset  # noqa: E402
+from corri2p.data.pairs import PairFile  # noqa: E402
+from corri2p.errors import Corri2pError  # noqa: E402
 from corri2p.eval.figures import finish_figure  # noqa: E402
 from corri2p.eval.score import score_file  # noqa: E402
 from corri2p.methods import get_method, network_train_conf, predict  # noqa: E402
 from corri2p.settings import leaderboards_dir, outputs_dir  # noqa: E402
 from corri2p.train import train  # noqa: E402
-
-
-def _r_pair(curves: dict, tau: float) -> float:
-    i = int(np.argmin(np.abs(curves["match_tau1"] - tau)))
-    return float(curves["match_r_pair"][i])
 
 
 def uniform_r_pair(tau: float, grid_hw: tuple[int, int]) -> float:
@@ -43,38 +41,67 @@ def uniform_r_pair(tau: float, grid_hw: tuple[int, int]) -> float:
     return float(np.pi * tau * tau / (grid_hw[0] * grid_hw[1]))
 
 
-def run_curve(data: Path, out_dir: Path, chunk: int, epochs: int, pairs: int,
-              overrides: list[str]) -> pd.DataFrame:
+def score_chunk(pred: Path, test: Path, log: list[dict], steps: int,
+                grid_hw: tuple[int, int]) -> dict:
+    """One row of the curve: the last logged epoch's losses and the scores of ``pred``, over
+    the test pairs it holds (R_pair rescaled from pass two's mean over every test pair, where a
+    pair without a prediction counts 0)."""
+    s = score_file(pred, test)
+    pp = s.per_pair[s.per_pair["predicted"]]
+    share = len(s.per_pair) / max(len(pp), 1)
+    taus = s.curves["match_tau1"]
+
+    def r_pair(tau: float) -> float:
+        return float(s.curves["match_r_pair"][int(np.argmin(np.abs(taus - tau)))]) * share
+
+    return {
+        "steps": steps, "desc_loss": round(log[-1]["desc"], 3),
+        "det_loss": round(log[-1]["det"], 3),
+        **{f"r_pair_{t}cell": round(r_pair(t), 4) for t in (1, 3, 5)},
+        **{f"uniform_{t}cell": round(uniform_r_pair(t, grid_hw), 4) for t in (1, 3, 5)},
+        "pc_f2": round(s.summary["overlap_pc"]["f2"], 3),
+        "img_f2": round(s.summary["overlap_img"]["f2"], 3),
+        "success_5m_10deg": round(float(pp.success_5m_10deg.mean()), 3),
+        "accuracy_2m_5deg": round(float(pp.success_2m_5deg.mean()), 3),
+        "pairs": len(pp),
+    }
+
+
+def run_curve(data: Path, run_dir: Path, chunk: int, epochs: int, pairs: int,
+              overrides: list[str], overwrite: bool = False) -> pd.DataFrame:
+    """Train CorrI2P (cpu profile, constant lr) in ``run_dir`` for ``epochs`` epochs, scoring
+    the first ``pairs`` test pairs of ``data`` after every ``chunk`` epochs."""
+    if chunk <= 0 or epochs % chunk:
+        raise Corri2pError(f"--epochs ({epochs}) must be a multiple of --chunk ({chunk})")
+    if run_dir.exists() and any(run_dir.iterdir()):
+        if not overwrite:
+            raise Corri2pError(f"{run_dir} already holds a run; pass --overwrite to start over "
+                               "(the curve needs a fresh run) or --run elsewhere")
+        shutil.rmtree(run_dir)
     test = data / "test.h5"
-    base = [f"out={out_dir}", "progress=false", "val.every_epochs=0", f"epochs={epochs}",
+    base = [f"out={run_dir}", "progress=false", "val.every_epochs=0", f"epochs={epochs}",
             f"lr_step_epochs={epochs}", "resume=true", *overrides]
     rows, train_s = [], 0.0
     for done in range(chunk, epochs + 1, chunk):
         conf = network_train_conf("corri2p", "cpu", str(data),
                                   [*base, f"stop_after_epochs={chunk}"])
+        with PairFile(data / conf.train_file) as f:
+            n_train = len(f)
+        per_epoch = n_train // int(conf.batch_size)
+        if conf.max_steps_per_epoch:
+            per_epoch = min(per_epoch, int(conf.max_steps_per_epoch))
         t0 = time.perf_counter()
         run = train(conf)
         train_s += time.perf_counter() - t0
-        log = [json.loads(line) for line in open(run / "log.jsonl")]
+        with open(run / "log.jsonl") as f:
+            log = [json.loads(line) for line in f]
         pred = run / f"pred-{done:04d}.h5"
         pred.unlink(missing_ok=True)
         predict(get_method("corri2p"), run, test, pred, max_pairs=pairs)
-        s = score_file(pred, test)
-        pp = s.per_pair[s.per_pair["predicted"]]
-        steps_per_epoch = int(conf.max_steps_per_epoch)
         hw = conf.model.image_hw
-        grid = (int(hw[0]) // 4, int(hw[1]) // 4)
-        rows.append({
-            "steps": done * steps_per_epoch, "train_s": round(train_s),
-            "desc_loss": round(log[-1]["desc"], 3), "det_loss": round(log[-1]["det"], 3),
-            **{f"r_pair_{t}cell": round(_r_pair(s.curves, t), 4) for t in (1, 3, 5)},
-            **{f"uniform_{t}cell": round(uniform_r_pair(t, grid), 4) for t in (1, 3, 5)},
-            "pc_f2": round(s.summary["overlap_pc"]["f2"], 3),
-            "img_f2": round(s.summary["overlap_img"]["f2"], 3),
-            "success_5m_10deg": round(float(((pp.rte_m < 5) & (pp.rre_deg < 10)).mean()), 3),
-            "accuracy_2m_5deg": round(float(((pp.rte_m < 2) & (pp.rre_deg < 5)).mean()), 3),
-            "pairs": len(pp),
-        })
+        row = score_chunk(pred, test, log, int(log[-1]["epoch"]) * per_epoch,
+                          (int(hw[0]) // 4, int(hw[1]) // 4))
+        rows.append({**row, "train_s": round(train_s)})
         print(rows[-1], flush=True)
     return pd.DataFrame(rows)
 
@@ -114,20 +141,27 @@ def main(argv: list[str] | None = None) -> Path:
     p.add_argument("--data", type=Path, default=None,
                    help="prepared folder (default: the embedded synthetic KITTI, cpu preset)")
     p.add_argument("--chunk", type=int, default=10, help="epochs between evaluations")
-    p.add_argument("--epochs", type=int, default=60, help="epochs in all (25 steps each)")
+    p.add_argument("--epochs", type=int, default=80, help="epochs in all (25 steps each)")
     p.add_argument("--pairs", type=int, default=60, help="test pairs evaluated")
     p.add_argument("--run", type=Path, default=None, help="training folder (default: outputs/)")
     p.add_argument("--out", type=Path, default=leaderboards_dir() / "perf")
+    p.add_argument("--overwrite", action="store_true", help="clear an existing --run folder")
     p.add_argument("overrides", nargs="*", help="training key=value overrides")
     args = p.parse_args(argv)
     data = args.data or prepare_dataset(BenchConf())
     run = args.run or outputs_dir() / "perf-curve"
-    df = run_curve(data, run, args.chunk, args.epochs, args.pairs, args.overrides)
-    note = (f"`{len(df)}` evaluations on the first {args.pairs} test pairs of `{data.name}`; "
-            "one training thread, lr 1e-3 constant. `make bench` trains every network for "
-            "250 steps (the first row). `uniform_*`: R_pair of matches drawn uniformly over "
-            "the image grid, for reference. `train_s` is wall time on a shared 2-core "
-            "machine. Success / accuracy: share of the pairs within 5 m and 10 deg / "
-            "2 m and 5 deg.")
-    write(df, args.out, note)
+    df = run_curve(data, run, args.chunk, args.epochs, args.pairs, args.overrides,
+                   args.overwrite)
+    write(df, args.out, curve_note(len(df), args.pairs, data.name, argv))
     return args.out / "curve.csv"
+
+
+def curve_note(rows: int, pairs: int, data_name: str, argv: list[str] | None) -> str:
+    cmd = " ".join(["python benchmark/perf.py curve", *(argv if argv is not None
+                                                          else sys.argv[2:])])
+    return (f"`{cmd}`: {rows} evaluations on the first {pairs} test pairs of `{data_name}` "
+            "(scores over those pairs); one training thread, lr 1e-3 constant. `make bench` "
+            "trains every network for 250 steps. `uniform_*`: R_pair of matches drawn "
+            "uniformly over the image grid, for reference. `train_s` is wall time on a shared "
+            "2-core machine. Success / accuracy: share of the pairs within 5 m and 10 deg / "
+            "2 m and 5 deg.")

@@ -93,6 +93,29 @@ def step_times(root: Path, preset: str = "kitti", frames: int = 10) -> dict[str,
     return {"voxels_per_frame": round(voxels), **{k: round(v, 1) for k, v in acc.items()}}
 
 
+def step_times_one_thread(root: Path, preset: str = "kitti", frames: int = 10
+                          ) -> dict[str, float]:
+    """:func:`step_times` in a spawned process with one OpenMP / BLAS / OpenCV thread, as a
+    prep worker runs (open3d's normal estimation would otherwise use every core)."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    from corri2p.data.engine import _init_worker
+
+    saved = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
+    os.environ.update(OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    try:
+        with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"),
+                                 initializer=_init_worker) as pool:
+            return pool.submit(step_times, root, preset, frames).result()
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def main(argv: list[str] | None = None) -> Path:
     p = argparse.ArgumentParser(prog="perf.py prep", description=__doc__)
     p.add_argument("--root", type=Path, default=None,
@@ -130,9 +153,10 @@ def main(argv: list[str] | None = None) -> Path:
                          "assemble_s": round(t["assemble_s"], 2),
                          "cpus": os.cpu_count()})
             print(rows[-1])
-    steps = step_times(root, args.presets[0])
+    steps = step_times_one_thread(root, args.presets[0])
+    preset0 = load_preset(args.presets[0])
     one = rows[0]  # the first preset at the first worker count
-    steps["frame_total"] = round(1e3 * one["process_s"] / one["frames"] / one["workers"], 1)
+    steps["frame_total"] = round(1e3 * one["process_s"] * one["workers"] / one["frames"], 1)
     steps["rest"] = round(steps["frame_total"] - sum(
         v for k, v in steps.items() if k not in ("voxels_per_frame", "knn_scipy",
                                                  "frame_total")), 1)
@@ -152,14 +176,15 @@ def main(argv: list[str] | None = None) -> Path:
           "copies) scale less.\n\n"
           + df.to_markdown(index=False) + "\n\n"
           f"## Where a frame's time goes ({args.presets[0]} preset, ms per frame, one thread)\n\n"
-          "`knn_scipy` is the exact 30-nearest-neighbour search within 0.6 m alone "
+          f"`knn_scipy` is the exact {preset0.normal_max_nn}-nearest-neighbour search within "
+          f"{preset0.normal_radius} m alone "
           "(scipy's cKDTree, batched), the search inside normal estimation "
           "(`normals_open3d`, which searches the same neighbourhood, is faster still). "
           "`frame_total` is the frame time of the process stage (first row above); `rest` is "
           "what the listed steps leave of it (sampling and transforming both pairs, image "
-          "resize, staging). At 8 frames/s a frame has 125 ms in all: the steps other than "
-          "normal estimation alone take about that, so no exact normal estimator can reach "
-          "the target on this machine.\n\n"
+          "resize, staging). At 8 frames/s a frame has 125 ms in all; in this run the steps "
+          f"other than normal estimation took {steps['frame_total'] - steps['normals_open3d']:.0f}"
+          " ms of a frame.\n\n"
           + pd.DataFrame([steps]).to_markdown(index=False) + "\n")
     pd.DataFrame([steps]).to_csv(args.out / "prep_steps.csv", index=False)
     (args.out / "prep.md").write_text(md)

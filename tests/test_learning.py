@@ -35,7 +35,8 @@ def _train_and_score(data, tmp, epochs: int):
     conf = M.network_train_conf("corri2p", "cpu", str(data),
                                 [*OVERFIT, f"epochs={epochs}", f"out={tmp / f'run{epochs}'}"])
     run = train(conf)
-    log = [json.loads(line) for line in open(run / "log.jsonl")]
+    with open(run / "log.jsonl") as f:
+        log = [json.loads(line) for line in f]
     pred = M.predict(M.get_method("corri2p_gtsel"), {"corri2p": run}, data / "test.h5",
                      tmp / f"pred{epochs}.h5")
     return log, score_file(pred, data / "test.h5")
@@ -45,7 +46,7 @@ def test_corri2p_memorises_pairs(data, tmp_path):
     test_pairs = 6
     _, untrained = _train_and_score(data, tmp_path, 1)
     log, trained = _train_and_score(data, tmp_path, 200)
-    assert len(trained.per_pair) == test_pairs
+    assert int(trained.per_pair.predicted.sum()) == test_pairs
     assert log[-1]["desc"] < log[0]["desc"] - 0.4
     assert log[-1]["det"] < 0.6 * log[0]["det"]
     r_chance = untrained.summary["matching"]["r_pair_at_tau1"]
