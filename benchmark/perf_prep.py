@@ -97,23 +97,10 @@ def step_times_one_thread(root: Path, preset: str = "kitti", frames: int = 10
                           ) -> dict[str, float]:
     """:func:`step_times` in a spawned process with one OpenMP / BLAS / OpenCV thread, as a
     prep worker runs (open3d's normal estimation would otherwise use every core)."""
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
+    from corri2p.data.engine import one_thread_pool
 
-    from corri2p.data.engine import _init_worker
-
-    saved = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
-    os.environ.update(OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
-    try:
-        with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"),
-                                 initializer=_init_worker) as pool:
-            return pool.submit(step_times, root, preset, frames).result()
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+    with one_thread_pool(1) as pool:
+        return pool.submit(step_times, root, preset, frames).result()
 
 
 def main(argv: list[str] | None = None) -> Path:

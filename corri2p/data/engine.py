@@ -27,8 +27,9 @@ import os
 import shutil
 import sys
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -154,6 +155,25 @@ def _init_worker() -> None:
     cv2.setNumThreads(1)
 
 
+@contextmanager
+def one_thread_pool(workers: int) -> Iterator[ProcessPoolExecutor]:
+    """A spawn process pool whose workers run one OpenMP / BLAS / OpenCV thread each (the
+    thread variables are set for the spawn and restored after)."""
+    keys = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+    saved = {k: os.environ.get(k) for k in keys}
+    os.environ.update({k: "1" for k in keys})
+    try:
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
+                                 initializer=_init_worker) as pool:
+            yield pool
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def _is_staged(staging: Path, task: Task) -> bool:
     sid = _safe_id(task.task_id)
     return any((staging / f"{sid}{ext}").exists() for ext in (".npz", ".skip.json",
@@ -223,26 +243,16 @@ def _execute(
             done(_run_one(process, task, params, str(staging)))
     else:
         # spawn: open3d / OpenMP state must not be forked; one thread per worker process
-        saved = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
-        os.environ.update(OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
-        try:
-            with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
-                                     initializer=_init_worker) as pool:
-                pending = set()
-                queue = list(tasks)
-                while queue or pending:
-                    while queue and len(pending) < 2 * workers:
-                        pending.add(pool.submit(_run_one, process, queue.pop(0), params,
-                                                str(staging)))
-                    finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in finished:
-                        done(fut.result())
-        finally:
-            for k, v in saved.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
+        with one_thread_pool(workers) as pool:
+            pending = set()
+            queue = list(tasks)
+            while queue or pending:
+                while queue and len(pending) < 2 * workers:
+                    pending.add(pool.submit(_run_one, process, queue.pop(0), params,
+                                            str(staging)))
+                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    done(fut.result())
     bar.close()
     return results
 
