@@ -48,15 +48,22 @@ bench: install
 	$(PY) benchmark/run.py --methods table1 --dataset synth-nuscenes
 
 # Tables I and II on synthetic KITTI with the networks they need (corri2p, corri2p_desc, deepi2p)
-# trained 8x longer than `make bench` (80 epochs of 25 steps, 2000 steps of 8 at a constant
-# lr; DeepI2P halves it at epoch 64 as at 20 of the paper's 25): registration emerges there
-# (leaderboards/perf/curve.md). 47 minutes on 2 cores.
-LONG_NETS := corri2p corri2p_desc deepi2p
-LONG := $(foreach n,$(LONG_NETS),net.$(n).epochs=80 net.$(n).val.every_epochs=20) \
-	net.corri2p.lr_step_epochs=80 net.corri2p_desc.lr_step_epochs=80 net.deepi2p.lr_step_epochs=64
+# trained longer than `make bench`: LONG_EPOCHS epochs of 25 steps of 8 (default 80: 2000 steps,
+# 8x `make bench`) at a constant lr; DeepI2P halves it at 80 % of the run, as at epoch 20 of the
+# paper's 25. Registration emerges there (leaderboards/perf/curve.md). Writes
+# leaderboards/synth-kitti-<steps>steps/; 47 minutes on 2 cores at the default.
+# `make bench-long LONG_EPOCHS=160 LONG_METHODS=table1` is the 4000-step Table I run.
+LONG_EPOCHS  ?= 80
+LONG_METHODS ?= table1 table2
+LONG_NETS    := corri2p corri2p_desc deepi2p
+LONG_STEPS   := $(shell echo $$(( $(LONG_EPOCHS) * 25 )))
+LONG := $(foreach n,$(LONG_NETS),net.$(n).epochs=$(LONG_EPOCHS) \
+	  net.$(n).val.every_epochs=$(shell echo $$(( $(LONG_EPOCHS) / 4 )))) \
+	net.corri2p.lr_step_epochs=$(LONG_EPOCHS) net.corri2p_desc.lr_step_epochs=$(LONG_EPOCHS) \
+	net.deepi2p.lr_step_epochs=$(shell echo $$(( $(LONG_EPOCHS) * 4 / 5 )))
 bench-long: install
-	$(PY) benchmark/run.py --methods table1 table2 --dataset synth-kitti \
-	  --leaderboards leaderboards/synth-kitti-2000steps $(LONG)
+	$(PY) benchmark/run.py --methods $(LONG_METHODS) --dataset synth-kitti \
+	  --leaderboards leaderboards/synth-kitti-$(LONG_STEPS)steps $(LONG)
 
 lint: install
 	$(VENV)/bin/ruff check corri2p prep benchmark tests
