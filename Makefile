@@ -51,19 +51,21 @@ bench: install
 # trained longer than `make bench`: LONG_EPOCHS epochs of 25 steps of 8 (default 80: 2000 steps,
 # 8x `make bench`) at a constant lr; DeepI2P halves it at 80 % of the run, as at epoch 20 of the
 # paper's 25. Registration emerges there (leaderboards/perf/curve.md). Writes
-# leaderboards/synth-kitti-<steps>steps/; 47 minutes on 2 cores at the default.
+# leaderboards/synth-kitti-<steps>steps/ (with -<methods> appended when LONG_METHODS is not
+# the default, so a partial run never rewrites a full one); 47 minutes on 2 cores at the default.
 # `make bench-long LONG_EPOCHS=160 LONG_METHODS=table1` is the 4000-step Table I run.
 LONG_EPOCHS  ?= 80
 LONG_METHODS ?= table1 table2
 LONG_NETS    := corri2p corri2p_desc deepi2p
 LONG_STEPS   := $(shell echo $$(( $(LONG_EPOCHS) * 25 )))
+LONG_TAG     := $(if $(filter-out table1 table2,$(LONG_METHODS))$(filter-out $(LONG_METHODS),table1 table2),-$(shell echo $(LONG_METHODS) | tr ' ' '-'))
 LONG := $(foreach n,$(LONG_NETS),net.$(n).epochs=$(LONG_EPOCHS) \
 	  net.$(n).val.every_epochs=$(shell echo $$(( $(LONG_EPOCHS) / 4 )))) \
 	net.corri2p.lr_step_epochs=$(LONG_EPOCHS) net.corri2p_desc.lr_step_epochs=$(LONG_EPOCHS) \
 	net.deepi2p.lr_step_epochs=$(shell echo $$(( $(LONG_EPOCHS) * 4 / 5 )))
 bench-long: install
 	$(PY) benchmark/run.py --methods $(LONG_METHODS) --dataset synth-kitti \
-	  --leaderboards leaderboards/synth-kitti-$(LONG_STEPS)steps $(LONG)
+	  --leaderboards leaderboards/synth-kitti-$(LONG_STEPS)steps$(LONG_TAG) $(LONG)
 
 lint: install
 	$(VENV)/bin/ruff check corri2p prep benchmark tests

@@ -17,10 +17,13 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 
+from corri2p.errors import cli_errors  # noqa: E402
+
 COMMANDS = {"prep": "perf_prep", "solvers": "perf_solvers", "model": "perf_model",
             "curve": "perf_curve"}
 
 
+@cli_errors
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else argv
     if not argv or argv[0] not in COMMANDS:

@@ -34,6 +34,10 @@ from corri2p.methods import get_method, network_train_conf, predict  # noqa: E40
 from corri2p.settings import leaderboards_dir, outputs_dir  # noqa: E402
 from corri2p.train import train  # noqa: E402
 
+# training keys the curve sets itself, and the files that mark a training run folder
+CURVE_KEYS = ("out", "epochs", "stop_after_epochs", "lr_step_epochs", "resume")
+RUN_FILES = ("conf.yaml", "log.jsonl", "checkpoint.pt", "model.pt")
+
 
 def uniform_r_pair(tau: float, grid_hw: tuple[int, int]) -> float:
     """R_pair of matches drawn uniformly over the grid, a reference level: the share of cells
@@ -71,12 +75,22 @@ def run_curve(data: Path, run_dir: Path, chunk: int, epochs: int, pairs: int,
               overrides: list[str], overwrite: bool = False) -> pd.DataFrame:
     """Train CorrI2P (cpu profile, constant lr) in ``run_dir`` for ``epochs`` epochs, scoring
     the first ``pairs`` test pairs of ``data`` after every ``chunk`` epochs."""
-    if chunk <= 0 or epochs % chunk:
-        raise Corri2pError(f"--epochs ({epochs}) must be a multiple of --chunk ({chunk})")
+    if chunk <= 0 or epochs <= 0 or epochs % chunk:
+        raise Corri2pError(f"--epochs ({epochs}) must be a positive multiple of --chunk "
+                           f"({chunk})")
+    if pairs <= 0:
+        raise Corri2pError(f"--pairs must be positive, got {pairs}")
+    owned = [o for o in overrides if o.split("=", 1)[0] in CURVE_KEYS]
+    if owned:
+        raise Corri2pError(f"{', '.join(owned)}: set by the curve itself (use --epochs / "
+                           "--chunk / --run)")
     if run_dir.exists() and any(run_dir.iterdir()):
         if not overwrite:
             raise Corri2pError(f"{run_dir} already holds a run; pass --overwrite to start over "
                                "(the curve needs a fresh run) or --run elsewhere")
+        if not any((run_dir / n).exists() for n in RUN_FILES):
+            raise Corri2pError(f"{run_dir}: not a training run (none of {', '.join(RUN_FILES)}"
+                               "); --overwrite only clears a training run folder")
         shutil.rmtree(run_dir)
     test = data / "test.h5"
     base = [f"out={run_dir}", "progress=false", "val.every_epochs=0", f"epochs={epochs}",

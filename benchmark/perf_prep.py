@@ -15,6 +15,7 @@ import pandas as pd
 
 from corri2p.data import kitti
 from corri2p.data.presets import load_preset, preset_name
+from corri2p.errors import Corri2pError
 from corri2p.settings import leaderboards_dir, raw_dir
 
 
@@ -121,10 +122,14 @@ def main(argv: list[str] | None = None) -> Path:
         if not (root / "sequences").is_dir():
             generate_kitti(root, sequences=["00", "09"], frames=args.frames, seed=123)
     frames = len(kitti.list_tasks(root))
+    # speed-ups and the per-frame total are against one worker, so one worker always runs first
+    if min(args.workers) < 1:
+        raise Corri2pError(f"--workers must be 1 or more, got {args.workers}")
+    workers = sorted({1, *args.workers})
     rows = []
     for preset in args.presets:
         base = base_proc = None
-        for w in args.workers:
+        for w in workers:
             t = _time_prep(root, preset, w, [])
             fps = frames / t["seconds"]
             proc_fps = frames / t["process_s"]
@@ -142,8 +147,8 @@ def main(argv: list[str] | None = None) -> Path:
             print(rows[-1])
     steps = step_times_one_thread(root, args.presets[0])
     preset0 = load_preset(args.presets[0])
-    one = rows[0]  # the first preset at the first worker count
-    steps["frame_total"] = round(1e3 * one["process_s"] * one["workers"] / one["frames"], 1)
+    one = rows[0]  # the first preset with one worker (workers are sorted, 1 first)
+    steps["frame_total"] = round(1e3 * one["process_s"] / one["frames"], 1)
     steps["rest"] = round(steps["frame_total"] - sum(
         v for k, v in steps.items() if k not in ("voxels_per_frame", "knn_scipy",
                                                  "frame_total")), 1)

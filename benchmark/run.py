@@ -19,7 +19,7 @@ from pathlib import Path
 
 sys.path[0] = str(Path(__file__).resolve().parent.parent)
 
-from corri2p.errors import cli_errors  # noqa: E402
+from corri2p.errors import Corri2pError, cli_errors  # noqa: E402
 
 
 def parser() -> argparse.ArgumentParser:
@@ -56,7 +56,12 @@ def main(argv: list[str] | None = None) -> Path | None:
         return None
     from corri2p.bench.harness import BenchConf, parse_overrides, run_benchmark
 
-    net, meth = parse_overrides(args.overrides)
+    # overrides written right after --methods land in its list: take them back
+    overrides = [m for m in args.methods if "=" in m] + list(args.overrides)
+    args.methods = [m for m in args.methods if "=" not in m]
+    if not args.methods:
+        raise Corri2pError("--methods: name at least one method or group (see --list-methods)")
+    net, meth = parse_overrides(overrides)
     conf = BenchConf(methods=args.methods, dataset=args.dataset, profile=args.profile,
                      data=str(args.data or ""), raw=str(args.raw or ""),
                      synth_size=args.synth_size, seed=args.seed, workers=args.workers,

@@ -1,6 +1,7 @@
 """The harness end to end on tiny synthetic KITTI with two methods, and its caches."""
 
 import json
+import sys
 from pathlib import Path
 
 import pandas as pd
@@ -25,7 +26,8 @@ def tiny_data(synth_kitti_root, tmp_path_factory):
 def _conf(tiny_data, tmp, **kw):
     base = dict(methods=METHODS, data=str(tiny_data), outputs=str(tmp / "outputs"),
                 leaderboards=str(tmp / "lb"),
-                net_overrides={"corri2p": list(TINY), "deepi2p": list(TINY)})
+                net_overrides={"corri2p": list(TINY), "deepi2p": list(TINY),
+                               "corri2p_desc": ["epochs=3"]})  # a network this run never trains
     base.update(kw)
     return BenchConf(**base)
 
@@ -65,7 +67,11 @@ def test_every_table_and_figure(first_run):
     # the training overrides of the run are stated beside its results, once
     assert index.count("## Overrides of the `cpu` profile") == 1
     assert f"- `net.corri2p`: `{TINY[0]}`" in index
-    assert json.loads((lb / "run.json").read_text())["net_overrides"]["corri2p"] == list(TINY)
+    run = json.loads((lb / "run.json").read_text())
+    assert run["net_overrides"] == {"corri2p": list(TINY), "deepi2p": list(TINY)}
+    assert "corri2p_desc" not in index  # only the overrides of what ran are stated
+    assert set(run["network_train_seconds"]) == {"corri2p", "deepi2p"}
+    assert all(v > 0 for v in run["network_train_seconds"].values())
 
 
 def _mtimes(root: Path) -> dict[str, int]:
@@ -107,6 +113,10 @@ def test_config_change_invalidates_exactly_the_affected_caches(first_run, tiny_d
 def test_bad_arguments(tiny_data, tmp_path):
     with pytest.raises(Corri2pError, match="unknown"):
         run_benchmark(_conf(tiny_data, tmp_path, methods=["no_such_method"]))
+    with pytest.raises(Corri2pError, match="net.corri2pp: unknown network"):
+        run_benchmark(_conf(tiny_data, tmp_path, net_overrides={"corri2pp": ["epochs=1"]}))
+    with pytest.raises(Corri2pError, match="method.nope: unknown method"):
+        run_benchmark(_conf(tiny_data, tmp_path, method_overrides={"nope": {"x": 1}}))
     with pytest.raises(Corri2pError, match="no test.h5"):
         run_benchmark(_conf(tiny_data, tmp_path, data=str(tmp_path)))
     with pytest.raises(Corri2pError, match="bad override"):
@@ -125,3 +135,15 @@ def test_networks_take_the_image_size_of_their_data(tmp_path):
     for key in ("corri2p", "deepi2p"):
         assert list(network_train_conf(key, "cpu", str(tmp_path)).model.image_hw) == [16, 32]
         assert list(network_train_conf(key, "cpu").model.image_hw) == [80, 256]
+
+
+def test_run_cli_takes_overrides_written_after_methods(tiny_data, capsys):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmark"))
+    import run
+
+    for argv, msg in ((["--methods", "table1", "net.corri2pp.epochs=3"], "unknown network"),
+                      (["--methods", "net.corri2p.epochs=3"], "name at least one method")):
+        with pytest.raises(SystemExit) as e:
+            run.main([*argv, "--data", str(tiny_data)])
+        assert e.value.code == 2
+        assert msg in capsys.readouterr().err

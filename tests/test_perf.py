@@ -36,9 +36,9 @@ def test_learning_curve_writes_table_and_figure(data, tmp_path):
     out = tmp_path / "lb"
     csv = perf_curve.main(["--data", str(data), "--chunk", "1", "--epochs", "2", "--pairs", "2",
                            "--run", str(tmp_path / "run"), "--out", str(out),
-                           "max_steps_per_epoch=1", "batch_size=2"])
+                           "max_steps_per_epoch=2", "batch_size=2"])
     df = pd.read_csv(csv)
-    assert list(df.steps) == [1, 2]
+    assert list(df.steps) == [2, 4]  # steps, not epochs
     assert {"desc_loss", "r_pair_1cell", "uniform_1cell", "success_5m_10deg",
             "accuracy_2m_5deg"} <= set(df.columns)
     assert (df.pairs == 2).all()
@@ -49,3 +49,24 @@ def test_learning_curve_writes_table_and_figure(data, tmp_path):
                          "--run", str(tmp_path / "run"), "--out", str(out)])
     with pytest.raises(Corri2pError, match="multiple of --chunk"):
         perf_curve.run_curve(data, tmp_path / "other", 2, 3, 2, [])
+    with pytest.raises(Corri2pError, match="--pairs must be positive"):
+        perf_curve.run_curve(data, tmp_path / "other", 1, 2, 0, [])
+    with pytest.raises(Corri2pError, match="epochs=5: set by the curve"):
+        perf_curve.run_curve(data, tmp_path / "other", 1, 2, 2, ["epochs=5"])
+    # --overwrite clears a training run, never some other folder
+    keep = tmp_path / "not-a-run"
+    keep.mkdir()
+    (keep / "precious.txt").write_text("x")
+    with pytest.raises(Corri2pError, match="not a training run"):
+        perf_curve.run_curve(data, keep, 1, 2, 2, [], overwrite=True)
+    assert (keep / "precious.txt").is_file()
+
+
+def test_perf_cli_errors_are_one_line(tmp_path, capsys):
+    import perf
+
+    with pytest.raises(SystemExit) as e:
+        perf.main(["curve", "--epochs", "3", "--chunk", "2", "--data", str(tmp_path)])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and "multiple of --chunk" in err and "\n" not in err

@@ -100,6 +100,16 @@ def _relative(path: Path) -> str:
         return str(path)
 
 
+def _train_seconds(run_dir: Path) -> float | None:
+    """Training wall time of a network run: the sum of ``epoch_s`` over its ``log.jsonl``
+    (the time it took when trained, also when this invocation reused it)."""
+    log = run_dir / "log.jsonl"
+    if not log.is_file():
+        return None
+    with open(log) as f:
+        return round(sum(json.loads(line).get("epoch_s", 0.0) for line in f if line.strip()), 1)
+
+
 def _raw_present(raw: Path) -> bool:
     return (raw / "synth.json").exists() and ((raw / "sequences").is_dir() or
                                               any(raw.glob("v1.0-*")))
@@ -127,12 +137,18 @@ def run_benchmark(conf: BenchConf) -> Path:
     from ..eval.leaderboards import MethodResult, write_leaderboards, write_root_index
     from ..eval.predictions import read_predictions
     from ..eval.score import score_predictions
-    from ..methods import NETWORKS, network_train_conf, select
+    from ..methods import NETWORKS, list_methods, network_train_conf, select
 
     if conf.dataset not in DATASETS:
         raise Corri2pError(f"unknown dataset {conf.dataset!r}; known: {', '.join(DATASETS)}")
     t0 = time.perf_counter()
     specs = select(list(conf.methods))
+    unknown = sorted(set(conf.net_overrides) - set(NETWORKS))
+    if unknown:
+        raise Corri2pError(f"net.{unknown[0]}: unknown network; known: {', '.join(NETWORKS)}")
+    unknown = sorted(set(conf.method_overrides) - {m.name for m in list_methods()})
+    if unknown:
+        raise Corri2pError(f"method.{unknown[0]}: unknown method (see --list-methods)")
     data = prepare_dataset(conf)
     test_file = data / "test.h5"
     out_root = (Path(conf.outputs) if conf.outputs else outputs_dir()) / conf.dataset / conf.profile
@@ -220,11 +236,14 @@ def run_benchmark(conf: BenchConf) -> Path:
     }
     lb = Path(conf.leaderboards) if conf.leaderboards else leaderboards_dir() / conf.dataset
     write_leaderboards(results, lb, protocol, test_file)
-    if conf.net_overrides or conf.method_overrides:  # say what differs from the profile
+    # what differs from the profile, for the networks and methods this run used
+    net_over = {k: v for k, v in conf.net_overrides.items() if k in networks}
+    meth_over = {k: v for k, v in conf.method_overrides.items() if k in methods}
+    if net_over or meth_over:
         lines = [f"- `net.{k}`: {', '.join(f'`{v}`' for v in vs)}"
-                 for k, vs in sorted(conf.net_overrides.items())]
+                 for k, vs in sorted(net_over.items())]
         lines += [f"- `method.{k}`: {', '.join(f'`{o}={v}`' for o, v in opts.items())}"
-                  for k, opts in sorted(conf.method_overrides.items())]
+                  for k, opts in sorted(meth_over.items())]
         with open(lb / "README.md", "a") as f:
             f.write(f"\n## Overrides of the `{conf.profile}` profile\n\n"
                     + "\n".join(lines) + "\n")
@@ -233,7 +252,8 @@ def run_benchmark(conf: BenchConf) -> Path:
     (lb / "run.json").write_text(json.dumps({
         "methods": [r.spec.name for r in results], "profile": conf.profile,
         "data": _relative(data), "seconds": round(time.perf_counter() - t0, 1),
-        "net_overrides": conf.net_overrides, "method_overrides": conf.method_overrides,
+        "network_train_seconds": {k: _train_seconds(d) for k, (_, d) in networks.items()},
+        "net_overrides": net_over, "method_overrides": meth_over,
     }, indent=2, default=str))
     bar.update(1)
     bar.close()
