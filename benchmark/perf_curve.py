@@ -71,10 +71,8 @@ def score_chunk(pred: Path, test: Path, log: list[dict], steps: int,
     }
 
 
-def run_curve(data: Path, run_dir: Path, chunk: int, epochs: int, pairs: int,
-              overrides: list[str], overwrite: bool = False) -> pd.DataFrame:
-    """Train CorrI2P (cpu profile, constant lr) in ``run_dir`` for ``epochs`` epochs, scoring
-    the first ``pairs`` test pairs of ``data`` after every ``chunk`` epochs."""
+def check_args(chunk: int, epochs: int, pairs: int, overrides: list[str]) -> None:
+    """The curve's arguments, checked before any data is prepared or trained."""
     if chunk <= 0 or epochs <= 0 or epochs % chunk:
         raise Corri2pError(f"--epochs ({epochs}) must be a positive multiple of --chunk "
                            f"({chunk})")
@@ -84,6 +82,13 @@ def run_curve(data: Path, run_dir: Path, chunk: int, epochs: int, pairs: int,
     if owned:
         raise Corri2pError(f"{', '.join(owned)}: set by the curve itself (use --epochs / "
                            "--chunk / --run)")
+
+
+def run_curve(data: Path, run_dir: Path, chunk: int, epochs: int, pairs: int,
+              overrides: list[str], overwrite: bool = False) -> pd.DataFrame:
+    """Train CorrI2P (cpu profile, constant lr) in ``run_dir`` for ``epochs`` epochs, scoring
+    the first ``pairs`` test pairs of ``data`` after every ``chunk`` epochs."""
+    check_args(chunk, epochs, pairs, overrides)
     if run_dir.exists() and any(run_dir.iterdir()):
         if not overwrite:
             raise Corri2pError(f"{run_dir} already holds a run; pass --overwrite to start over "
@@ -162,6 +167,7 @@ def main(argv: list[str] | None = None) -> Path:
     p.add_argument("--overwrite", action="store_true", help="clear an existing --run folder")
     p.add_argument("overrides", nargs="*", help="training key=value overrides")
     args = p.parse_args(argv)
+    check_args(args.chunk, args.epochs, args.pairs, args.overrides)
     data = args.data or prepare_dataset(BenchConf())
     run = args.run or outputs_dir() / "perf-curve"
     df = run_curve(data, run, args.chunk, args.epochs, args.pairs, args.overrides,
