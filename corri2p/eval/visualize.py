@@ -16,6 +16,11 @@ from .predictions import read_predictions
 __all__ = ["overlap_examples"]
 
 
+
+def _share(mask: np.ndarray) -> str:
+    """The share of True entries as a percentage (0% when empty)."""
+    return f"{mask.mean() if len(mask) else 0:.0%}"
+
 def _pick(n_pairs: int, k: int) -> list[int]:
     return sorted({int(i) for i in np.linspace(0, n_pairs - 1, k)}) if n_pairs else []
 
@@ -75,6 +80,9 @@ def overlap_examples(results: Sequence, test_file: Path, out: Path, k: int = 3) 
 
     if corr:
         cols = len(corr)
+        # methods match at different grids (CorrI2P 4 px cells, Grid Cls. its classifier cells):
+        # colour against one pixel tolerance, the coarsest grid's cell, and name both in titles
+        common = max(int(p.attrs.get("grid_stride", 4)) for _, _, p in corr)
         fig, axes = plt.subplots(len(pairs), cols, figsize=(4.2 * cols, 1.6 * len(pairs) + 0.6),
                                  squeeze=False)
         for row, pair in enumerate(pairs):
@@ -90,16 +98,19 @@ def overlap_examples(results: Sequence, test_file: Path, out: Path, k: int = 3) 
                     uv_m = p.extra["corr_uv"][j].reshape(-1, 2)
                     X = transform_points(pair["T_cam_pc"], pair["points"][pi].astype(np.float64))
                     uv_gt, zz = project(K_grid, X)
-                    ok = (zz > 0) & (np.linalg.norm(uv_m - uv_gt, axis=1) < 1.0)
+                    err_px = stride * np.linalg.norm(uv_m - uv_gt, axis=1)  # input pixels
+                    own = (zz > 0) & (err_px < stride)
+                    ok = (zz > 0) & (err_px < common)
                     # back to image pixels: u = stride (u_grid + 0.5) - 0.5
                     px = stride * (uv_m + 0.5) - 0.5
                     ax.scatter(px[:, 0], px[:, 1], s=0.6, c=np.where(ok, "lime", "red"))
-                    ax.set_title(f"{label}: {ok.mean() if len(ok) else 0:.0%} correct",
-                                 fontsize=8)
+                    ax.set_title(f"{label}: {_share(ok)} within {common} px"
+                                 + (f", {_share(own)} within its {stride} px cell"
+                                    if stride != common else ""), fontsize=8)
                 ax.set_xlim(-0.5, W - 0.5)
                 ax.set_ylim(H - 0.5, -0.5)
-        title = ("Fig. 10: 2D-3D correspondences on test pairs (lime: matched cell within 1 cell "
-                 "of the truth, red: wrong)")
+        title = (f"Fig. 10: 2D-3D correspondences on test pairs (lime: matched within {common} "
+                 "px of the truth, red: farther)")
         written.append(finish_figure(fig, axes, title, out / "fig10_correspondences.png",
                                      axis_off=True))
     return written
