@@ -53,7 +53,7 @@ bench: install
 # paper's 25. Registration emerges there (leaderboards/perf/curve.md). Writes
 # leaderboards/synth-kitti-<steps>steps/ (with -<methods> appended when LONG_METHODS is not
 # the default, so a partial run never rewrites a full one); 47 minutes on 2 cores at the default.
-# `make bench-long LONG_EPOCHS=160 LONG_METHODS=table1` is the 4000-step Table I run.
+# `make bench-long LONG_EPOCHS=160` is the 4000-step run (about 75 minutes).
 LONG_EPOCHS  ?= 80
 LONG_METHODS ?= table1 table2
 LONG_NETS    := corri2p corri2p_desc deepi2p
