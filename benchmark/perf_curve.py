@@ -14,7 +14,6 @@ each network for 250 steps (the first row).
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 import sys
 import time
@@ -32,7 +31,7 @@ from corri2p.eval.figures import finish_figure  # noqa: E402
 from corri2p.eval.score import score_file  # noqa: E402
 from corri2p.methods import get_method, network_train_conf, predict  # noqa: E402
 from corri2p.settings import leaderboards_dir, outputs_dir  # noqa: E402
-from corri2p.train import train  # noqa: E402
+from corri2p.train import read_log, train  # noqa: E402
 
 # training keys the curve sets itself, and the files that mark a training run folder
 CURVE_KEYS = ("out", "epochs", "stop_after_epochs", "lr_step_epochs", "resume")
@@ -112,8 +111,7 @@ def run_curve(data: Path, run_dir: Path, chunk: int, epochs: int, pairs: int,
         t0 = time.perf_counter()
         run = train(conf)
         train_s += time.perf_counter() - t0
-        with open(run / "log.jsonl") as f:
-            log = [json.loads(line) for line in f]
+        log = read_log(run)
         pred = run / f"pred-{done:04d}.h5"
         pred.unlink(missing_ok=True)
         predict(get_method("corri2p"), run, test, pred, max_pairs=pairs)

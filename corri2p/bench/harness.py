@@ -103,11 +103,10 @@ def _relative(path: Path) -> str:
 def _train_seconds(run_dir: Path) -> float | None:
     """Training wall time of a network run: the sum of ``epoch_s`` over its ``log.jsonl``
     (the time it took when trained, also when this invocation reused it)."""
-    log = run_dir / "log.jsonl"
-    if not log.is_file():
-        return None
-    with open(log) as f:
-        return round(sum(json.loads(line).get("epoch_s", 0.0) for line in f if line.strip()), 1)
+    from ..train import read_log
+
+    log = read_log(run_dir)
+    return round(sum(rec.get("epoch_s", 0.0) for rec in log), 1) if log else None
 
 
 def _raw_present(raw: Path) -> bool:

@@ -16,10 +16,10 @@ from .predictions import read_predictions
 __all__ = ["overlap_examples"]
 
 
-
 def _share(mask: np.ndarray) -> str:
     """The share of True entries as a percentage (0% when empty)."""
     return f"{mask.mean() if len(mask) else 0:.0%}"
+
 
 def _pick(n_pairs: int, k: int) -> list[int]:
     return sorted({int(i) for i in np.linspace(0, n_pairs - 1, k)}) if n_pairs else []

@@ -95,6 +95,15 @@ def _datasets(conf: DictConfig):
     return train_ds, test_ds
 
 
+def read_log(run_dir: str | Path) -> list[dict]:
+    """The epoch records of a run's ``log.jsonl``, in order ([] when it has none yet)."""
+    log = Path(run_dir) / "log.jsonl"
+    if not log.is_file():
+        return []
+    with open(log) as f:
+        return [json.loads(line) for line in f if line.strip()]
+
+
 def load_trained(run_dir: str | Path, map_location: str = "cpu") -> torch.nn.Module:
     """The trained model of a run folder (``model.pt``, else the last checkpoint), in eval mode."""
     run_dir = Path(run_dir)
