@@ -9,7 +9,7 @@ STAMP  := $(VENV)/.installed-stamp
 SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 APT_PACKAGES := libusb-1.0-0 libgomp1
 
-.PHONY: all install system-deps test bench bench-long lint clean-bench help
+.PHONY: all install system-deps test bench bench-long lint lock clean-bench help
 
 all: help
 
@@ -18,6 +18,7 @@ help:
 	@echo "make test    install if needed, run the test suite"
 	@echo "make bench-long  Tables I and II with 8x the training (2000 steps a network, ~50 min)"
 	@echo "make lint    ruff"
+	@echo "make lock   re-resolve the dependencies into requirements.lock"
 
 system-deps:
 	@missing=""; for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
@@ -26,15 +27,30 @@ system-deps:
 	  $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq $$missing; \
 	fi
 
-$(STAMP): pyproject.toml
+LOCK   := requirements.lock
+
+# Every Python package is installed at the exact version of $(LOCK) (pip's constraints file),
+# so an install a month from now resolves the same versions (docs/REPRODUCIBILITY.md).
+$(STAMP): pyproject.toml $(LOCK)
 	@$(MAKE) --no-print-directory system-deps
 	@[ -x $(PY) ] || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -c $(LOCK) --upgrade pip setuptools
 	# torch is pinned to 2.13.0 (CPU wheel on local disk) in pyproject.toml; installing it
 	# first keeps any later resolution from pulling a CUDA build.
-	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e '.[dev,fast]'
+	$(PY) -m pip install -q -c $(LOCK) torch==2.13.0
+	$(PY) -m pip install -q -c $(LOCK) -e '.[dev,fast]'
 	@touch $(STAMP)
+
+# Re-resolve pyproject.toml's dependencies in a fresh environment and write $(LOCK) (run it
+# after changing a dependency; tests/test_lock.py fails until then).
+lock:
+	rm -rf .venv-lock && $(PYTHON) -m venv .venv-lock
+	.venv-lock/bin/python -m pip install -q --upgrade pip setuptools
+	.venv-lock/bin/python -m pip install -q torch==2.13.0
+	.venv-lock/bin/python -m pip install -q -e '.[dev,fast]'
+	.venv-lock/bin/python -m corri2p.lockfile write
+	rm -rf .venv-lock
+	@echo "wrote $(LOCK); reinstall with: make install"
 
 install: $(STAMP)
 

@@ -11,7 +11,9 @@ Conventions (see ``docs/CONVENTIONS.md``):
   ``u' = s (u + 0.5) - 0.5``, so ``fx' = s fx``, ``cx' = s (cx + 0.5) - 0.5`` (same for y).
 - Cropping at offset ``(dx, dy)`` (the crop's top-left pixel) maps ``u' = u - dx``.
 
-Every function here is pure numpy and accepts leading batch axes where it says so.
+Every function here is pure numpy and accepts leading batch axes where it says so. Products
+and trigonometry go through :mod:`corri2p.exact`, so the results are the same bits on every
+machine (no BLAS kernel or SIMD choice enters).
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ from __future__ import annotations
 import hashlib
 
 import numpy as np
+
+from . import exact
 
 __all__ = [
     "se3_inverse",
@@ -63,7 +67,7 @@ def se3_inverse(T: np.ndarray) -> np.ndarray:
     Rt = np.swapaxes(R, -1, -2)
     out = np.zeros_like(T)
     out[..., :3, :3] = Rt
-    out[..., :3, 3:] = -Rt @ t
+    out[..., :3, 3:] = -exact.matmul(Rt, t)
     out[..., 3, 3] = 1
     return out
 
@@ -97,7 +101,7 @@ def transform_points(T_a_b: np.ndarray, points_b: np.ndarray) -> np.ndarray:
         raise ValueError(f"points must have shape (..., N, 3), got {points_b.shape}")
     R = T_a_b[..., :3, :3].astype(points_b.dtype, copy=False)
     t = T_a_b[..., None, :3, 3].astype(points_b.dtype, copy=False)
-    return points_b @ np.swapaxes(R, -1, -2) + t
+    return exact.matmul(points_b, np.swapaxes(R, -1, -2)) + t
 
 
 def project(K: np.ndarray, points_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -118,7 +122,7 @@ def project(K: np.ndarray, points_cam: np.ndarray) -> tuple[np.ndarray, np.ndarr
         raise ValueError(f"K must have shape (..., 3, 3), got {K.shape}")
     if points_cam.shape[-1] != 3:
         raise ValueError(f"points_cam must have shape (..., N, 3), got {points_cam.shape}")
-    p = points_cam @ np.swapaxes(K, -1, -2).astype(points_cam.dtype, copy=False)
+    p = exact.matmul(points_cam, np.swapaxes(K, -1, -2).astype(points_cam.dtype, copy=False))
     z = points_cam[..., 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         uv = p[..., :2] / p[..., 2:3]
@@ -168,7 +172,7 @@ def rotation_about_y(yaw: np.ndarray | float) -> np.ndarray:
     ``R = [[cos, 0, sin], [0, 1, 0], [-sin, 0, cos]]``.
     """
     yaw = np.asarray(yaw, dtype=np.float64)
-    c, s = np.cos(yaw), np.sin(yaw)
+    s, c = exact.sincos(yaw)
     R = np.zeros(yaw.shape + (3, 3))
     R[..., 0, 0] = c
     R[..., 0, 2] = s

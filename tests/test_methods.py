@@ -285,3 +285,42 @@ def test_smoke_every_method(name, data, runs, tmp_path):
     assert scores.summary["n_predicted"] == 2
     if spec.options.get("img_sampler") == "gt":  # the oracle sampler: exact overlap
         assert scores.per_pair["overlap_img_precision"][:2].min() == 1.0
+
+
+# --- evaluation of a fixed checkpoint is reproducible -----------------------------------------
+
+_PREDICT = """
+import sys, corri2p.methods as M
+spec = M.get_method(sys.argv[1])
+nets = dict(zip(spec.networks, sys.argv[4:]))
+path = M.predict(spec, nets, sys.argv[2], sys.argv[3], max_pairs=3)
+"""
+
+
+@pytest.mark.parametrize("name", ["corri2p", "grid_cls_epnp", "deepi2p_3d"])
+def test_two_processes_give_identical_predictions(name, data, runs, tmp_path):
+    """One checkpoint, evaluated twice in two fresh processes: every RANSAC, inverse-projection
+    restart and sampler is seeded by (seed, pair, method), so the per-pair results agree to the
+    bit (timings aside)."""
+    import subprocess
+    import sys
+
+    spec = M.get_method(name)
+    nets = [str(runs[k]) for k in spec.networks]
+    preds = []
+    for i in range(2):
+        out = tmp_path / f"pred{i}.h5"
+        subprocess.run([sys.executable, "-c", _PREDICT, name, str(data / "test.h5"), str(out),
+                        *nets], check=True, capture_output=True, text=True)
+        preds.append(read_predictions(out))
+    a, b = preds
+    assert list(a.pair_id) == list(b.pair_id)
+    np.testing.assert_array_equal(a.T_est, b.T_est)
+    np.testing.assert_array_equal(a.valid, b.valid)
+    for key in set(a.extra) - {"time_net_s", "time_solver_s"}:
+        for x, y in zip(a.extra[key], b.extra[key]):
+            np.testing.assert_array_equal(x, y, err_msg=key)
+    sa = score_file(tmp_path / "pred0.h5", data / "test.h5").per_pair
+    sb = score_file(tmp_path / "pred1.h5", data / "test.h5").per_pair
+    cols = [c for c in sa.columns if not c.startswith("time")]
+    assert sa[cols].equals(sb[cols])

@@ -9,6 +9,7 @@ import numpy as np
 import open3d as o3d
 from scipy.spatial import cKDTree
 
+from .. import exact
 from ..geometry import random_ground_plane_transform, rng_for, se3_inverse, transform_points
 
 __all__ = [
@@ -79,6 +80,6 @@ def perturb_pair(
     T_pc_cam = random_ground_plane_transform(rng_for(seed, pair_id, "transform"), max_translation)
     return {
         "points": transform_points(T_pc_cam, points_cam).astype(np.float32),
-        "normals": (normals_cam @ T_pc_cam[:3, :3].T).astype(np.float32),
+        "normals": exact.matmul(normals_cam, T_pc_cam[:3, :3].T).astype(np.float32),
         "T_cam_pc": se3_inverse(T_pc_cam),
     }

@@ -449,7 +449,7 @@ def run_preset_prep(
     params = {**preset, **(extra_params or {}), "seed": int(seed), "preset": name,
               "source_root": str(root)}
     attrs = {"dataset": dataset_name, "preset": name, "preset_params": preset,
-             "seed": int(seed), "source_root": str(root)}
+             "seed": int(seed), "source_root": Path(root).name}
     return run_prep(process, tasks, out, params, attrs,
                     crop_hw={"train": conf.crop_hw, "test": conf.crop_hw}, inputs=inputs,
                     compression=conf.compression, desc=f"prep {dataset_name}", **run_options)

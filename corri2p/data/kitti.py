@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import exact
 from ..errors import InputError
 from ..geometry import (
     in_image_mask,
@@ -162,14 +163,15 @@ def process_frame(task: Task, params: Mapping[str, Any]) -> list[dict[str, Any]]
         pair_id = f"kitti/{pl['seq']}/{pl['frame']}/{cam}"
         img_path = seq_dir / cam / f"{pl['frame']}.png"
         K, T_i = camera_from_projection(calib[pkey])
-        T_cam_velo = T_i @ Tr
+        T_cam_velo = exact.compose(T_i, Tr)
         image, K_img = prepare_image(read_image(img_path), K, params, task.split)
         keep = sample_fixed(len(pts), params["num_points"], rng_for(seed, pair_id, "sample"))
         pts_cam = transform_points(T_cam_velo, pts[keep])
         uv, z = project(K_img, pts_cam)
         if not in_image_mask(uv, z, image.shape[1], image.shape[0]).any():
             raise InputError(scan_path, f"no points in front of the camera project into {cam}")
-        pert = perturb_pair(pair_id, seed, pts_cam, normals[keep] @ T_cam_velo[:3, :3].T,
+        pert = perturb_pair(pair_id, seed, pts_cam,
+                            exact.matmul(normals[keep], T_cam_velo[:3, :3].T),
                             params["max_translation"])
         pairs.append({
             "pair_id": pair_id,

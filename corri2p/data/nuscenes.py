@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import exact
 from ..conf import conf_to_dict
 from ..errors import InputError
 from ..geometry import in_image_mask, project, rng_for, se3_from_Rt, se3_inverse, transform_points
@@ -71,9 +72,7 @@ def load_nuscenes(root: str | Path, version: str):
 
 def _pose(record: Mapping[str, Any]) -> np.ndarray:
     """4x4 transform of a nuScenes ego_pose / calibrated_sensor record (quaternion w, x, y, z)."""
-    from pyquaternion import Quaternion
-
-    return se3_from_Rt(Quaternion(record["rotation"]).rotation_matrix, record["translation"])
+    return se3_from_Rt(exact.quaternion_to_matrix(record["rotation"]), record["translation"])
 
 
 def _chain(nusc, first_sd_token: str) -> list[dict[str, Any]]:
@@ -88,7 +87,7 @@ def _chain(nusc, first_sd_token: str) -> list[dict[str, Any]]:
 def _T_global_sensor(nusc, sd: Mapping[str, Any]) -> np.ndarray:
     ego = _pose(nusc.get("ego_pose", sd["ego_pose_token"]))
     calib = _pose(nusc.get("calibrated_sensor", sd["calibrated_sensor_token"]))
-    return ego @ calib
+    return exact.compose(ego, calib)
 
 
 def _ego_xyz(nusc, sd: Mapping[str, Any]) -> np.ndarray:
@@ -105,7 +104,7 @@ def _camera_candidates(nusc, lidar_sd, max_dist: float) -> list[dict[str, Any]]:
     for direction in ("prev", "next"):
         sd = start if direction == "prev" else (
             nusc.get("sample_data", start["next"]) if start["next"] else None)
-        while sd is not None and np.linalg.norm(_ego_xyz(nusc, sd) - here) < max_dist:
+        while sd is not None and exact.norm(_ego_xyz(nusc, sd) - here) < max_dist:
             out.append(sd)
             sd = nusc.get("sample_data", sd[direction]) if sd[direction] else None
     return sorted(out, key=lambda s: s["timestamp"])
@@ -152,7 +151,8 @@ def list_tasks(root: str | Path, versions: Sequence[str], conf: Mapping[str, Any
                 T_cam_global = se3_inverse(_T_global_sensor(nusc, cam))
                 offsets = [0] + [s * o for o in conf["accumulate_offsets"] for s in (-1, 1)]
                 sweeps = [{"file": chain[i + o]["filename"],
-                           "T_cam_lidar": (T_cam_global @ T_global_lidar[i + o]).tolist()}
+                           "T_cam_lidar": exact.compose(T_cam_global,
+                                                          T_global_lidar[i + o]).tolist()}
                           for o in offsets if 0 <= i + o < len(chain)]
                 stats["kept_sweeps"] += 1
                 tasks.append(Task(

@@ -30,7 +30,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from .. import __version__
+from .. import __version__, exact
 from ..errors import InputError
 from ..geometry import (
     crop_intrinsics,
@@ -356,9 +356,9 @@ class PairDataset:
         T_cam_pc = raw["T_cam_pc"]
         if self.redraw_transform:
             G = random_ground_plane_transform(rng, self.max_translation)
-            M = G @ T_cam_pc
+            M = exact.compose(G, T_cam_pc)
             points = transform_points(M, points.astype(np.float64))
-            normals = normals.astype(np.float64) @ M[:3, :3].T
+            normals = exact.matmul(normals.astype(np.float64), M[:3, :3].T)
             T_cam_pc = se3_inverse(G)
         return {
             "pair_id": pair_id,

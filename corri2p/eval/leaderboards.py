@@ -81,6 +81,11 @@ def _accuracy_cols(s: Scores) -> dict[str, Any]:
                                 f"{s.summary['rre_median']:.3g}°",
         "RRE geodesic all (deg)": round(s.summary["rre_geodesic_mean"], 2),
         "pairs": s.summary["n_pairs"],
+        # CSV only (CSV_ONLY): bootstrap 95 % intervals of the two rates
+        "succ. rate 95% CI low": round(p["success_rate_ci95"][0], 3),
+        "succ. rate 95% CI high": round(p["success_rate_ci95"][1], 3),
+        "acc. 95% CI low": round(a["accuracy_ci95"][0], 3),
+        "acc. 95% CI high": round(a["accuracy_ci95"][1], 3),
     }
 
 
@@ -174,10 +179,16 @@ def _table5(results: Sequence[MethodResult], protocol: dict[str, Any]) -> pd.Dat
     return df.sort_values(["side", "method"], ascending=[False, True]) if len(df) else df
 
 
+# columns of the CSV that the Markdown table leaves out (the CSV keeps every column)
+CSV_ONLY = ("succ. rate 95% CI low", "succ. rate 95% CI high", "acc. 95% CI low",
+            "acc. 95% CI high")
+
+
 def _write_table(df: pd.DataFrame, out: Path, name: str, note: str = "") -> list[Path]:
     csv, md = out / f"{name}.csv", out / f"{name}.md"
     df.to_csv(csv, index=False)
-    body = df.to_markdown(index=False) if len(df) else "_no method of this table was run_"
+    shown = df.drop(columns=[c for c in CSV_ONLY if c in df.columns])
+    body = shown.to_markdown(index=False) if len(df) else "_no method of this table was run_"
     md.write_text(f"# {TABLES.get(name, name)}\n\n{note}{body}\n")
     return [csv, md]
 

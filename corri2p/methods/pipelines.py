@@ -70,6 +70,13 @@ def match_nearest(pc_feat: np.ndarray, img_feat: np.ndarray, chunk: int = 4096) 
     return best
 
 
+def _seeded(solver_conf: dict, rng: np.random.Generator) -> dict:
+    """The solver options with a ``seed`` drawn from the pair's generator (seeded by the pair
+    and the method), unless the options fix one: every RANSAC and every restart of the inverse
+    projection is a function of (seed, pair, method), whatever ran before it."""
+    return {"seed": int(rng.integers(2**31)), **solver_conf}
+
+
 def _solve(solver, problem) -> tuple[np.ndarray, bool, int, float]:
     res = solver(problem)
     T = res.T_cam_pc if res.success else _nan_pose()
@@ -108,7 +115,7 @@ def correspondence_pipeline(out: dict, ctx: dict, opt: dict, rng: np.random.Gene
         row["time_solver_s"] = match_s
         return row
     K_cell = scale_intrinsics(ctx["K"], 1.0 / stride)
-    solver = get_solver(opt["solver"], **opt["solver_conf"])
+    solver = get_solver(opt["solver"], **_seeded(opt["solver_conf"], rng))
     T, ok, n_in, t_solve = _solve(solver, CorrespondenceProblem(uv, ctx["points"][sel], K_cell))
     row.update(T_est=T, valid=ok, num_inliers=n_in, time_solver_s=match_s + t_solve)
     return row
@@ -131,7 +138,7 @@ def grid_cls_pipeline(out: dict, ctx: dict, opt: dict, rng: np.random.Generator)
     if len(sel) < opt["min_points"]:
         return row
     K_grid = scale_intrinsics(ctx["K"], 1.0 / stride)
-    solver = get_solver(opt["solver"], **opt["solver_conf"])
+    solver = get_solver(opt["solver"], **_seeded(opt["solver_conf"], rng))
     T, ok, n_in, t_solve = _solve(solver, CorrespondenceProblem(uv, ctx["points"][sel], K_grid))
     if ok and np.linalg.norm(T[:3, 3]) >= opt["max_translation"]:
         T, ok = _nan_pose(), False
@@ -150,8 +157,7 @@ def inverse_projection_pipeline(out: dict, ctx: dict, opt: dict, rng: np.random.
                            "num_inliers": 0}
     if not inside.any():
         return row
-    conf = {"seed": int(rng.integers(2**31)), **opt["solver_conf"]}
-    solver = get_solver(opt["solver"], **conf)
+    solver = get_solver(opt["solver"], **_seeded(opt["solver_conf"], rng))
     problem = ClassificationProblem(ctx["points"], scores, ctx["K"], W, H,
                                     opt["frustum_threshold"])
     T, ok, n_in, t_solve = _solve(solver, problem)

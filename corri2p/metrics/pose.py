@@ -177,6 +177,25 @@ def _mean_std(x: np.ndarray) -> tuple[float, float]:
     return float(np.mean(x)), float(np.std(x))
 
 
+def bootstrap_ci(hits: np.ndarray, level: float = 0.95, n_boot: int = 10000, seed: int = 0
+                 ) -> tuple[float, float]:
+    """Percentile bootstrap confidence interval of a rate ``mean(hits)``.
+
+    ``n_boot`` resamples of the P pairs with replacement (a generator seeded by ``seed``, so
+    the interval is a pure function of ``hits``); the interval is the ``(1 - level) / 2`` and
+    ``(1 + level) / 2`` quantiles of the resampled rates. For 160 pairs at a 74 % rate it is
+    about +-7 points wide; two rows whose intervals overlap widely differ by sampling noise.
+    Returns ``(nan, nan)`` for no pairs.
+    """
+    hits = np.asarray(hits, dtype=np.float64).reshape(-1)
+    if hits.size == 0:
+        return float("nan"), float("nan")
+    idx = np.random.default_rng(seed).integers(0, hits.size, (n_boot, hits.size))
+    rates = hits[idx].mean(axis=1)
+    lo, hi = np.quantile(rates, [(1 - level) / 2, (1 + level) / 2])
+    return float(lo), float(hi)
+
+
 def summarize_successful(
     errors: PoseErrors,
     max_rte: float = PAPER_THRESHOLDS[0],
@@ -186,8 +205,9 @@ def summarize_successful(
 
     ``success = valid & RTE < max_rte & RRE < max_rre`` (default 5 m, 10 deg);
     ``success_rate = n_success / n_pairs`` with every pair (missing ones too) in the denominator.
-    Returns keys rte_mean, rte_std, rre_mean, rre_std, success_rate, n_success, n_pairs,
-    n_missing (means are NaN when no pair succeeds).
+    Returns keys rte_mean, rte_std, rre_mean, rre_std, success_rate, success_rate_ci95 (the
+    :func:`bootstrap_ci` of the rate, ``[lo, hi]``), n_success, n_pairs, n_missing (means are
+    NaN when no pair succeeds).
     """
     ok = success_mask(errors, max_rte, max_rre)
     rte_m, rte_s = _mean_std(errors.rte[ok])
@@ -196,6 +216,7 @@ def summarize_successful(
     return {
         "rte_mean": rte_m, "rte_std": rte_s, "rre_mean": rre_m, "rre_std": rre_s,
         "success_rate": float(ok.sum() / n) if n else float("nan"),
+        "success_rate_ci95": list(bootstrap_ci(ok)),
         "n_success": int(ok.sum()), "n_pairs": n, "n_missing": errors.n_missing,
     }
 
@@ -209,7 +230,8 @@ def summarize_all_pairs(
 
     Missing estimates enter the means with the errors of the identity estimate;
     ``accuracy = #(valid & RTE < max_rte & RRE < max_rre) / n_pairs`` (default 2 m, 5 deg).
-    Returns keys rte_mean, rte_std, rre_mean, rre_std, accuracy, n_success, n_pairs, n_missing.
+    Returns keys rte_mean, rte_std, rre_mean, rre_std, accuracy, accuracy_ci95 (the
+    :func:`bootstrap_ci`, ``[lo, hi]``), n_success, n_pairs, n_missing.
     """
     ok = success_mask(errors, max_rte, max_rre)
     rte_m, rte_s = _mean_std(errors.rte)
@@ -218,6 +240,7 @@ def summarize_all_pairs(
     return {
         "rte_mean": rte_m, "rte_std": rte_s, "rre_mean": rre_m, "rre_std": rre_s,
         "accuracy": float(ok.sum() / n) if n else float("nan"),
+        "accuracy_ci95": list(bootstrap_ci(ok)),
         "n_success": int(ok.sum()), "n_pairs": n, "n_missing": errors.n_missing,
     }
 

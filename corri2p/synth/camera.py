@@ -14,10 +14,9 @@ from functools import lru_cache
 import numpy as np
 import open3d as o3d
 
+from .. import exact
 from .scene import Scene
 from .textures import shade, value_noise2
-
-INVALID = np.uint32(0xFFFFFFFF)
 
 
 @dataclass(frozen=True)
@@ -35,7 +34,8 @@ class Lighting:
 def random_lighting(rng: np.random.Generator, night: bool = False) -> Lighting:
     """A sun at 25 to 65 degrees elevation and a random azimuth (unused at night)."""
     el, az = np.radians(rng.uniform(25, 65)), rng.uniform(0, 2 * np.pi)
-    sun = (float(np.cos(el) * np.cos(az)), float(np.cos(el) * np.sin(az)), float(np.sin(el)))
+    (s_el, s_az), (c_el, c_az) = exact.sincos(np.array([el, az]))
+    sun = (float(c_el * c_az), float(c_el * s_az), float(s_el))
     if night:
         return Lighting(night=True, sun_dir=sun, sun=0.0, ambient=0.035, noise_sigma=0.01)
     return Lighting(night=False, sun_dir=sun, sun=float(rng.uniform(0.65, 0.85)),
@@ -43,29 +43,17 @@ def random_lighting(rng: np.random.Generator, night: bool = False) -> Lighting:
 
 
 def cast(scene: Scene, origins: np.ndarray, dirs: np.ndarray):
-    """Closest hits of rays (N, 3) origins and unit directions (N, 3), map frame.
-
-    Returns ``(t, prim, normals)``: t (N,) float32 distance (inf on a miss), prim (N,) int64
-    triangle index (-1 on a miss), normals (N, 3) float32 unit normals facing the ray.
-    """
-    rays = np.concatenate([origins, dirs], axis=1).astype(np.float32)
-    ans = scene.raycaster.cast_rays(o3d.core.Tensor(rays))
-    t = ans["t_hit"].numpy()
-    prim_u = ans["primitive_ids"].numpy()
-    prim = np.where(prim_u == INVALID, -1, prim_u.astype(np.int64))
-    n = ans["primitive_normals"].numpy()
-    flip = np.sum(n * dirs, axis=1) > 0
-    n[flip] *= -1
-    return t, prim, n
+    """Closest hits of rays, map frame: :meth:`Scene.caster.cast <.scene.Caster.cast>`."""
+    return scene.caster.cast(origins, dirs)
 
 
 @lru_cache(maxsize=8)
 def _pixel_rays(K_key: tuple, width: int, height: int) -> np.ndarray:
-    K = np.array(K_key).reshape(3, 3)
+    (fx, skew, cx), (_, fy, cy) = np.array(K_key).reshape(3, 3)[:2]
     u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
-    pix = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], axis=1)
-    d = pix @ np.linalg.inv(K).T
-    return d / np.linalg.norm(d, axis=1, keepdims=True)
+    y = (v.ravel() - cy) / fy  # K^-1 (u, v, 1) of an upper-triangular K, exactly rounded
+    d = np.stack([(u.ravel() - cx - skew * y) / fx, y, np.ones(u.size)], axis=1)
+    return d / exact.norm(d, keepdims=True)
 
 
 def pixel_rays(K: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -94,7 +82,7 @@ def render(scene: Scene, K: np.ndarray, width: int, height: int, T_map_cam: np.n
     """
     d_cam = pixel_rays(K, width, height)
     R, c = T_map_cam[:3, :3], T_map_cam[:3, 3]
-    d = (d_cam @ R.T).astype(np.float32)
+    d = exact.matmul(d_cam, R.T).astype(np.float32)
     o = np.broadcast_to(c.astype(np.float32), d.shape)
     t, prim, n = cast(scene, o, d)
     hit = prim >= 0
@@ -107,12 +95,12 @@ def render(scene: Scene, K: np.ndarray, width: int, height: int, T_map_cam: np.n
     hemi = light.ambient * (0.75 + 0.25 * nh[:, 2])
     if light.night:
         fwd = R[:, 2].astype(np.float32)
-        beam = np.clip((d[hit] @ fwd - 0.88) / 0.1, 0, 1)
+        beam = np.clip((exact.matmul(d[hit], fwd[:, None])[:, 0] - 0.88) / 0.1, 0, 1)
         lambert = np.clip(-np.sum(nh * d[hit], axis=1), 0, 1)
         head = 2.5 * beam * lambert / (1 + (t[hit] / 9.0) ** 2)
         col = albedo * (hemi + head)[:, None] + emis
     else:
-        direct = np.clip(nh @ l, 0, None)
+        direct = np.clip(exact.matmul(nh, l[:, None])[:, 0], 0, None)
         if light.shadows:
             lit = direct > 0
             origin = ph[lit] + 0.02 * nh[lit]
@@ -120,7 +108,7 @@ def render(scene: Scene, K: np.ndarray, width: int, height: int, T_map_cam: np.n
             occ = scene.raycaster.test_occlusions(o3d.core.Tensor(rays.astype(np.float32)))
             direct[np.flatnonzero(lit)[occ.numpy().astype(bool)]] = 0
         col = albedo * (hemi + light.sun * direct)[:, None]
-        haze = (1 - np.exp(-t[hit] / 500.0))[:, None]
+        haze = (1 - exact.exp(-t[hit] / 500.0).astype(np.float32))[:, None]
         col = col * (1 - haze) + haze * np.array([0.78, 0.84, 0.9], np.float32)
     out[hit] = col
     out += np.float32(light.noise_sigma) * rng.standard_normal(out.shape, dtype=np.float32)

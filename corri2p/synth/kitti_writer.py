@@ -18,6 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from .. import exact
 from ..geometry import rng_for, se3_inverse
 from .camera import random_lighting, render
 from .lidar import LidarModel, scan
@@ -76,8 +77,7 @@ def calib_text(seq: str) -> str:
     for i, col in enumerate(fam["cols"]):
         lines.append(f"P{i}: " + _fmt(np.c_[K, col]))
     Tr = np.array(fam["Tr"])
-    U, _, Vt = np.linalg.svd(Tr[:, :3])
-    Tr[:, :3] = U @ Vt
+    Tr[:, :3] = exact.quaternion_to_matrix(exact.matrix_to_quaternion(Tr[:, :3]))
     lines.append("Tr: " + _fmt(Tr))
     return "\n".join(lines) + "\n"
 
@@ -116,11 +116,12 @@ class SequenceSetup:
     def T_map_velo(self, k: int) -> np.ndarray:
         lift = np.eye(4)
         lift[2, 3] = VELO_HEIGHT
-        return self.traj.pose(float(self.times[k])) @ lift
+        return exact.compose(self.traj.pose(float(self.times[k])), lift)
 
     def T_map_cam(self, k: int, cam: int) -> np.ndarray:
         """Pose of camera ``cam`` (0..3) at frame k: ``T_map_velo inv(Tr) inv(T_i)``."""
-        return self.T_map_velo(k) @ se3_inverse(self.Tr) @ se3_inverse(self.offsets[cam])
+        return exact.compose(self.T_map_velo(k), se3_inverse(self.Tr),
+                             se3_inverse(self.offsets[cam]))
 
 
 def setup_sequence(seq: str, n_frames: int, seed: int) -> SequenceSetup:
@@ -170,7 +171,7 @@ def write_sequence(root: Path, seq: str, n_frames: int, seed: int, lidar: LidarM
     T_cam0first_map = se3_inverse(st.T_map_cam(0, 0))
     for k in range(n_frames):
         T_map_velo = st.T_map_velo(k)
-        poses.append(_fmt_pose(T_cam0first_map @ st.T_map_cam(k, 0)))
+        poses.append(_fmt_pose(exact.compose(T_cam0first_map, st.T_map_cam(k, 0))))
         name = f"{k:06d}"
         pts = scan(scene, T_map_velo, lidar, rng_for(seed, f"kitti/{seq}/{name}", "velodyne"))
         cloud = np.c_[pts["points"], np.round(pts["intensity"] * 100) / 100].astype(np.float32)

@@ -12,10 +12,10 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-import open3d as o3d
 
-from .camera import INVALID, cast
-from .scene import Scene
+from .. import exact
+from .camera import cast
+from .scene import Caster, Scene
 from .textures import EGO, shade
 
 
@@ -56,17 +56,18 @@ def _beam_rays(model: LidarModel) -> tuple[np.ndarray, np.ndarray]:
     n_az = int(round(360.0 / model.az_step_deg))
     az = np.radians(np.arange(n_az) * 360.0 / n_az)
     E, A = np.meshgrid(el, az, indexing="ij")
-    d = np.stack([np.cos(E) * np.cos(A), np.cos(E) * np.sin(A), np.sin(E)], axis=-1)
+    (sE, sA), (cE, cA) = exact.sincos(np.stack([E, A]))
+    d = np.stack([cE * cA, cE * sA, sE], axis=-1)
     ring = np.broadcast_to(np.arange(len(el))[:, None], E.shape)
     return d.reshape(-1, 3), ring.reshape(-1)
 
 
 def scan(scene: Scene, T_map_sensor: np.ndarray, model: LidarModel, rng: np.random.Generator,
-         ego: tuple[o3d.t.geometry.RaycastingScene, int] | None = None) -> dict[str, np.ndarray]:
+         ego: tuple[Caster, int] | None = None) -> dict[str, np.ndarray]:
     """One sweep of the LiDAR at pose ``T_map_sensor``.
 
     Args:
-        ego: optional (ray caster of the vehicle body in the sensor frame, its object id):
+        ego: optional (caster of the vehicle body in the sensor frame, its object id):
             the sensor then also sees its own vehicle.
     Returns:
         dict with ``points`` (N, 3) float32 in the sensor frame, ``intensity`` (N,) float32 in
@@ -75,7 +76,7 @@ def scan(scene: Scene, T_map_sensor: np.ndarray, model: LidarModel, rng: np.rand
     """
     d_s, ring = _beam_rays(model)
     R, c = T_map_sensor[:3, :3], T_map_sensor[:3, 3]
-    d = (d_s @ R.T).astype(np.float32)
+    d = exact.matmul(d_s, R.T).astype(np.float32)
     o = np.broadcast_to(c.astype(np.float32), d.shape)
     t, prim, n = cast(scene, o, d)
     hit = prim >= 0
@@ -85,12 +86,10 @@ def scan(scene: Scene, T_map_sensor: np.ndarray, model: LidarModel, rng: np.rand
     mat[hit] = scene.tri_mat[prim[hit]]
     p_shade = o + np.where(hit, t, 0)[:, None] * d
     if ego is not None:
-        rays = np.concatenate([np.zeros_like(d_s), d_s], axis=1).astype(np.float32)
-        ans = ego[0].cast_rays(o3d.core.Tensor(rays))
-        te = ans["t_hit"].numpy()
-        on_ego = (ans["primitive_ids"].numpy() != INVALID) & (te < np.where(hit, t, np.inf))
+        te, prim_e, n_e = ego[0].cast(np.zeros_like(d_s), d_s)
+        on_ego = (prim_e >= 0) & (te < np.where(hit, t, np.inf))
         t = np.where(on_ego, te, t)
-        n_e = ans["primitive_normals"].numpy() @ R.T
+        n_e = exact.matmul(n_e, R.T)
         n_e *= -np.sign(np.sum(n_e * d, axis=1, keepdims=True) + 1e-12)
         n = np.where(on_ego[:, None], n_e, n)
         obj[on_ego], mat[on_ego] = ego[1], EGO

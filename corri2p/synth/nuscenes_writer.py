@@ -5,7 +5,7 @@ key frames (2 Hz), ``sweeps/{LIDAR_TOP,CAM_FRONT}/`` for the rest (LiDAR at 20 H
 at ``cam_hz``), ``maps/<token>.png`` (drivable-surface mask, 0.1 m a pixel).
 LiDAR files are ``.pcd.bin``: float32 (N, 5) x, y, z, intensity (0..255), ring, in the sensor
 frame (x right, y forward, z up). Every sensor pose used for rendering is rebuilt from the
-values written to the tables (pyquaternion, as the devkit does).
+values written to the tables (the quaternion formula of :mod:`corri2p.exact`).
 """
 
 from __future__ import annotations
@@ -17,16 +17,14 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import open3d as o3d
-from pyquaternion import Quaternion
-from scipy.spatial.transform import Rotation
 
+from .. import exact
 from ..geometry import rng_for, scale_intrinsics, se3_inverse
 from . import textures as tx
 from .camera import random_lighting, render
 from .lidar import LidarModel, scan
 from .route import make_trajectory
-from .scene import CLS, OPEN, MeshBuilder, build_scene
+from .scene import CLS, OPEN, Caster, MeshBuilder, build_scene
 
 CAM_K = [[1266.417203046554, 0.0, 816.2670197447984], [0.0, 1266.417203046554, 491.50706579294757],
          [0.0, 0.0, 1.0]]
@@ -52,30 +50,24 @@ def token(*parts) -> str:
 
 
 def _quat(R: np.ndarray) -> list[float]:
-    x, y, z, w = Rotation.from_matrix(R).as_quat()
-    q = np.array([w, x, y, z])
-    q = q if q[0] >= 0 else -q
-    return (q / np.linalg.norm(q)).tolist()
+    return exact.matrix_to_quaternion(R).tolist()
 
 
 def _T(translation, rotation) -> np.ndarray:
     T = np.eye(4)
-    T[:3, :3] = Quaternion(rotation).rotation_matrix
+    T[:3, :3] = exact.quaternion_to_matrix(rotation)
     T[:3, 3] = translation
     return T
 
 
-def _ego_caster(T_lidar_ego: np.ndarray) -> o3d.t.geometry.RaycastingScene:
+def _ego_caster(T_lidar_ego: np.ndarray) -> Caster:
     """The roof under the sensor (ego frame: 1.2 x 1.0 m, 0.4 m below the LiDAR), expressed
     in the LiDAR frame: only the lowest beams see it, as on the real vehicle."""
     b = MeshBuilder()
     c = se3_inverse(T_lidar_ego)[:3, 3]
     b.box([c[0], c[1], c[2] - 0.45], [1.2, 1.0, 0.1], 0.0, 1, tx.EGO)
-    v = np.concatenate(b.verts) @ T_lidar_ego[:3, :3].T + T_lidar_ego[:3, 3]
-    rc = o3d.t.geometry.RaycastingScene()
-    rc.add_triangles(o3d.core.Tensor(v.astype(np.float32)),
-                     o3d.core.Tensor(np.concatenate(b.tris).astype(np.uint32)))
-    return rc
+    v = exact.matmul(np.concatenate(b.verts), T_lidar_ego[:3, :3].T) + T_lidar_ego[:3, 3]
+    return Caster(v, np.concatenate(b.tris))
 
 
 def _scene_rng(name: str, n_sweeps: int, seed: int):
@@ -126,9 +118,9 @@ def write_scene(root: Path, version: str, spec: SceneSpec, seed: int, lidar: Lid
 
     # calibration, slightly different per log as in the real data
     crng = rng_for(seed, f"nuscenes/{spec.name}", "calib")
-    small = lambda s: Rotation.from_rotvec(crng.normal(0, s, 3)).as_matrix()  # noqa: E731
-    R_ego_lidar = Rotation.from_euler("z", -np.pi / 2).as_matrix() @ small(0.004)
-    R_ego_cam = np.array([[0, 0, 1.0], [-1, 0, 0], [0, -1, 0]]) @ small(0.004)
+    small = lambda s: exact.rotation_from_rotvec(crng.normal(0, s, 3))  # noqa: E731
+    R_ego_lidar = exact.matmul(exact.rotation_z(-np.pi / 2), small(0.004))
+    R_ego_cam = exact.matmul(np.array([[0, 0, 1.0], [-1, 0, 0], [0, -1, 0]]), small(0.004))
     cs = {}
     for ch, trans, R, K in (("LIDAR_TOP", [0.943713, 0.0, 1.84023], R_ego_lidar, []),
                             ("CAM_FRONT", [1.70079, 0.0159456, 1.51096], R_ego_cam, CAM_K)):
@@ -193,7 +185,7 @@ def write_scene(root: Path, version: str, spec: SceneSpec, seed: int, lidar: Lid
             path.parent.mkdir(parents=True, exist_ok=True)
             frng = rng_for(seed, f"nuscenes/{spec.name}/{ch}/{i}", "sensor")
             if ch == "LIDAR_TOP":
-                pts = scan(scene, T_map_ego @ T_ego_lidar, lidar, frng, ego=ego)
+                pts = scan(scene, exact.compose(T_map_ego, T_ego_lidar), lidar, frng, ego=ego)
                 cloud = np.c_[pts["points"], np.round(pts["intensity"] * 255), pts["ring"]]
                 cloud.astype(np.float32).tofile(path)
                 ids = pts["obj"]
@@ -205,7 +197,8 @@ def write_scene(root: Path, version: str, spec: SceneSpec, seed: int, lidar: Lid
             else:
                 K = scale_intrinsics(np.array(CAM_K), cam_scale)
                 w, h = int(round(CAM_WH[0] * cam_scale)), int(round(CAM_WH[1] * cam_scale))
-                rgb, ids = render(scene, K, w, h, T_map_ego @ T_ego_cam, light, frng)
+                rgb, ids = render(scene, K, w, h, exact.compose(T_map_ego, T_ego_cam), light,
+                                  frng)
                 if cam_scale != 1.0:
                     rgb = cv2.resize(rgb, CAM_WH, interpolation=cv2.INTER_LINEAR)
                     ids = cv2.resize(ids, CAM_WH, interpolation=cv2.INTER_NEAREST)
@@ -236,7 +229,7 @@ def _annotate(tables, scene, car_pts, sample_toks, offset, seed, scene_name):
                 token=toks[j], sample_token=sample_toks[k], instance_token=inst,
                 visibility_token="4", attribute_tokens=[attr],
                 translation=[x + offset[0], y + offset[1], h / 2], size=[w, l, h],
-                rotation=[float(np.cos(yaw / 2)), 0.0, 0.0, float(np.sin(yaw / 2))],
+                rotation=[float(exact.cos(yaw / 2)), 0.0, 0.0, float(exact.sin(yaw / 2))],
                 prev=toks[j - 1] if j > 0 else "", next=toks[j + 1] if j + 1 < len(toks) else "",
                 num_lidar_pts=int(n), num_radar_pts=0))
         tables["instance"].append(dict(token=inst, category_token=cat, nbr_annotations=len(toks),

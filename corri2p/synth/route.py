@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.ndimage import minimum_filter1d, uniform_filter1d
-from scipy.spatial.transform import Rotation
 
+from .. import exact
 from .scene import City
 
 LANE_OFFSET = 1.75
@@ -34,7 +34,7 @@ def _walk(rng: np.random.Generator, city: City, length: float) -> np.ndarray:
     xy = lambda n: np.array([city.xs[n[0]], city.ys[n[1]]])  # noqa: E731
     first = xy(node + d)
     start = xy(node) + (first - xy(node)) * rng.uniform(0.1, 0.5)
-    pts, total = [start, first], np.linalg.norm(first - start)
+    pts, total = [start, first], float(exact.norm(first - start))
     node = node + d
     while total < length:
         left, right = np.array([-d[1], d[0]]), np.array([d[1], -d[0]])
@@ -45,7 +45,7 @@ def _walk(rng: np.random.Generator, city: City, length: float) -> np.ndarray:
         d = options[rng.integers(len(options))]
         node = node + d
         nxt = xy(node)
-        total += np.linalg.norm(nxt - pts[-1])
+        total += float(exact.norm(nxt - pts[-1]))
         pts.append(nxt)
     return np.array(pts)
 
@@ -56,18 +56,19 @@ def _densify(poly: np.ndarray, radius: float, step: float = 0.05) -> np.ndarray:
     cur = poly[0]
     for i in range(1, len(poly)):
         a, b = poly[i - 1], poly[i]
-        d_in = (b - a) / np.linalg.norm(b - a)
+        d_in = (b - a) / exact.norm(b - a)
         corner = i < len(poly) - 1 and abs(np.cross(d_in, poly[i + 1] - b)) > 1e-6
         end = b - d_in * radius if corner else b
-        n = max(int(np.linalg.norm(end - cur) / step), 1)
+        n = max(int(exact.norm(end - cur) / step), 1)
         out.append(cur + (end - cur) * (np.arange(1, n + 1) / n)[:, None])
         cur = end
         if corner:
-            d_out = (poly[i + 1] - b) / np.linalg.norm(poly[i + 1] - b)
+            d_out = (poly[i + 1] - b) / exact.norm(poly[i + 1] - b)
             centre = end + d_out * radius
             phi = np.linspace(0, np.pi / 2, max(int(np.pi / 2 * radius / step), 2))[1:]
             r0 = end - centre
-            out.append(centre + np.cos(phi)[:, None] * r0 + np.sin(phi)[:, None] * d_in * radius)
+            s_phi, c_phi = exact.sincos(phi)
+            out.append(centre + c_phi[:, None] * r0 + s_phi[:, None] * d_in * radius)
             cur = out[-1][-1]
     return np.concatenate(out)
 
@@ -92,10 +93,11 @@ class Trajectory:
         x, y = np.interp(s, self.s, self.xy[:, 0]), np.interp(s, self.s, self.xy[:, 1])
         yaw = np.interp(s, self.s, self.yaw)
         a, b, c, d = self.phase
-        pitch = 0.004 * np.sin(2 * np.pi * s / 23.0 + a) + 0.002 * np.sin(2 * np.pi * s / 7.0 + b)
-        roll = 0.003 * np.sin(2 * np.pi * s / 31.0 + c) + 0.0015 * np.sin(2 * np.pi * s / 5.0 + d)
+        w = exact.sin(2 * np.pi * s / np.array([23.0, 7.0, 31.0, 5.0]) + np.array([a, b, c, d]))
+        pitch = 0.004 * w[0] + 0.002 * w[1]
+        roll = 0.003 * w[2] + 0.0015 * w[3]
         T = np.eye(4)
-        T[:3, :3] = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_matrix()
+        T[:3, :3] = exact.rotation_zyx(float(yaw), float(pitch), float(roll))
         T[:3, 3] = [x, y, 0.0]
         return T
 
@@ -114,7 +116,7 @@ def make_trajectory(rng: np.random.Generator, city: City, duration: float, v_max
     lane = lane[keep]
     s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(lane, axis=0), axis=1))]
     d = np.gradient(lane, s, axis=0)
-    yaw = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    yaw = np.unwrap(exact.atan2(d[:, 1], d[:, 0]))
     kappa = np.abs(np.gradient(yaw, s))
     v = np.minimum(v_max, np.sqrt(a_lat / np.maximum(kappa, 1e-6)))
     win = max(int(8.0 / np.mean(np.diff(s))), 1)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import open3d as o3d
 
+from .. import exact
 from . import textures as tx
 
 CLASSES = ("none", "road", "sidewalk", "building", "pole", "sign", "tree", "car", "fence", "ego")
@@ -33,11 +34,103 @@ class City:
     hw_y: np.ndarray
 
 
+INVALID = np.uint32(0xFFFFFFFF)
+
+
+class Caster:
+    """An open3d (Embree) ray caster whose hit distances and normals are recomputed here.
+
+    Embree picks its SIMD kernel per CPU (SSE, AVX2, AVX-512) and its hit distances and
+    normals differ in the last bits between kernels; only the choice of the hit triangle is
+    taken from it. The distance to that triangle's plane, ``t = (c - n.o) / (n.d)`` with the
+    unit normal ``n`` and offset ``c = n.v0`` computed once per triangle, and the normal come
+    from :mod:`corri2p.exact`, the same on every machine (``docs/REPRODUCIBILITY.md``).
+    """
+
+    def __init__(self, verts: np.ndarray, tris: np.ndarray):
+        verts = np.asarray(verts, np.float32)
+        tris = np.asarray(tris, np.int64)
+        self.raycaster = o3d.t.geometry.RaycastingScene()
+        self.raycaster.add_triangles(o3d.core.Tensor(verts),
+                                     o3d.core.Tensor(tris.astype(np.uint32)))
+        v = verts.astype(np.float64)
+        v0, e1, e2 = v[tris[:, 0]], v[tris[:, 1]] - v[tris[:, 0]], v[tris[:, 2]] - v[tris[:, 0]]
+        n = np.stack([e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1],
+                      e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2],
+                      e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]], axis=1)
+        length = exact.norm(n, keepdims=True)
+        self.normals = n / np.where(length > 0, length, 1.0)
+        self.offsets = _dot3(self.normals, v0)
+
+    def cast(self, origins: np.ndarray, dirs: np.ndarray):
+        """Closest hits of rays (N, 3) origins and unit directions (N, 3).
+
+        Returns ``(t, prim, normals)``: t (N,) float32 distance (inf on a miss), prim (N,)
+        int64 triangle index (-1 on a miss), normals (N, 3) float32 unit normals facing the ray.
+        """
+        rays = np.concatenate([origins, dirs], axis=1).astype(np.float32)
+        prim_u = self.raycaster.cast_rays(o3d.core.Tensor(rays))["primitive_ids"].numpy()
+        prim = np.where(prim_u == INVALID, -1, prim_u.astype(np.int64))
+        hit = prim >= 0
+        o, d = rays[hit, :3].astype(np.float64), rays[hit, 3:].astype(np.float64)
+        n = self.normals[prim[hit]]
+        nd = _dot3(n, d)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_hit = (self.offsets[prim[hit]] - _dot3(n, o)) / nd
+        t = np.full(len(rays), np.inf, np.float32)
+        t[hit] = t_hit
+        normals = np.zeros((len(rays), 3), np.float32)
+        normals[hit] = np.where((nd > 0)[:, None], -n, n)
+        return t, prim, normals
+
+
+def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return (a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]) + a[:, 2] * b[:, 2]
+
+
+def cylinder(radius: float, height: float, resolution: int, split: int = 1
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """A closed cylinder about z, centred at the origin: ``(verts, tris)``; ``resolution``
+    segments around, ``split`` bands along its height."""
+    s, c = exact.sincos(np.arange(resolution) * (2 * np.pi / resolution))
+    rings = [np.stack([radius * c, radius * s, np.full(resolution, z)], axis=1)
+             for z in np.linspace(height / 2, -height / 2, split + 1)]
+    verts = np.concatenate([[[0.0, 0.0, height / 2], [0.0, 0.0, -height / 2]], *rings])
+    i = np.arange(resolution)
+    j = (i + 1) % resolution
+    tris = [np.stack([np.zeros_like(i), 2 + i, 2 + j], 1),
+            np.stack([np.ones_like(i), 2 + split * resolution + j, 2 + split * resolution + i], 1)]
+    for k in range(split):
+        a, b = 2 + k * resolution, 2 + (k + 1) * resolution
+        tris += [np.stack([a + i, b + i, b + j], 1), np.stack([a + i, b + j, a + j], 1)]
+    return verts, np.concatenate(tris)
+
+
+def uv_sphere(radius: float, resolution: int) -> tuple[np.ndarray, np.ndarray]:
+    """A UV sphere at the origin: ``(verts, tris)``, ``resolution`` bands from pole to pole and
+    ``2 resolution`` segments around."""
+    n_lon = 2 * resolution
+    s_lat, c_lat = exact.sincos(np.arange(1, resolution) * (np.pi / resolution))
+    s_lon, c_lon = exact.sincos(np.arange(n_lon) * (2 * np.pi / n_lon))
+    ring = np.stack([s_lat[:, None] * c_lon[None], s_lat[:, None] * s_lon[None],
+                     np.broadcast_to(c_lat[:, None], (resolution - 1, n_lon))], axis=-1)
+    verts = radius * np.concatenate([[[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]], ring.reshape(-1, 3)])
+    i = np.arange(n_lon)
+    j = (i + 1) % n_lon
+    last = 2 + (resolution - 2) * n_lon
+    tris = [np.stack([np.zeros_like(i), 2 + i, 2 + j], 1),
+            np.stack([np.ones_like(i), last + j, last + i], 1)]
+    for k in range(resolution - 2):
+        a, b = 2 + k * n_lon, 2 + (k + 1) * n_lon
+        tris += [np.stack([a + i, b + i, b + j], 1), np.stack([a + i, b + j, a + j], 1)]
+    return verts, np.concatenate(tris)
+
+
 @dataclass
 class Scene:
     """A renderable scene: the ray caster plus per-triangle and per-object tables."""
 
-    raycaster: o3d.t.geometry.RaycastingScene
+    caster: Caster
     tri_obj: np.ndarray  # (T,) int32 object id of each triangle (0 = none)
     tri_mat: np.ndarray  # (T,) int16 material of each triangle
     obj_class: np.ndarray  # (O,) int16 class id (index into CLASSES)
@@ -47,6 +140,10 @@ class Scene:
     texture_seed: int
     n_triangles: int
     ego_obj: int  # object id of the recording vehicle (no triangles in the scene mesh)
+
+    @property
+    def raycaster(self) -> o3d.t.geometry.RaycastingScene:
+        return self.caster.raycaster
 
 
 class MeshBuilder:
@@ -77,25 +174,20 @@ class MeshBuilder:
         l, w, h = (0.5 * np.asarray(size, float)).tolist()
         corners = np.array([[sx * l, sy * w, sz * h] for sz in (-1, 1) for sy in (-1, 1)
                             for sx in (-1, 1)])
-        c, s = np.cos(yaw), np.sin(yaw)
-        R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+        R = exact.rotation_z(yaw)
         faces = [(0, 2, 3, 1), (4, 5, 7, 6), (0, 1, 5, 4), (2, 6, 7, 3), (0, 4, 6, 2), (1, 3, 7, 5)]
         tris = np.array([t for a, b, cc, d in faces for t in ((a, b, cc), (a, cc, d))])
         mats = [side_mat] * 12
         top = side_mat if top_mat is None else top_mat
         mats[0:4] = [top] * 4  # bottom and top faces
-        self.add(corners @ R.T + np.asarray(center, float), tris, obj, np.array(mats))
-
-    def legacy(self, mesh: o3d.geometry.TriangleMesh, obj: int, mat: int) -> None:
-        self.add(np.asarray(mesh.vertices), np.asarray(mesh.triangles), obj, mat)
+        self.add(exact.matmul(corners, R.T) + np.asarray(center, float), tris, obj,
+                 np.array(mats))
 
     def build(self, city: City, texture_seed: int, ego_obj: int = 0) -> Scene:
         verts = np.concatenate(self.verts)
-        tris = np.concatenate(self.tris).astype(np.uint32)
-        rc = o3d.t.geometry.RaycastingScene()
-        rc.add_triangles(o3d.core.Tensor(verts), o3d.core.Tensor(tris))
+        tris = np.concatenate(self.tris)
         return Scene(
-            raycaster=rc,
+            caster=Caster(verts, tris),
             tri_obj=np.concatenate(self.tri_obj),
             tri_mat=np.concatenate(self.tri_mat).astype(np.int16),
             obj_class=np.array(self.obj_class, np.int16),
@@ -171,17 +263,14 @@ def _building(b: MeshBuilder, rng, fx0, fy0, fx1, fy1, height):
 def _tree(b: MeshBuilder, rng, x, y):
     obj = b.new_object("tree", [0.25, 0.42, 0.15])
     h = rng.uniform(2.0, 3.5)
-    trunk = o3d.geometry.TriangleMesh.create_cylinder(radius=rng.uniform(0.12, 0.22), height=h,
-                                                      resolution=8, split=1)
-    trunk.translate([x, y, KERB_HEIGHT + h / 2])
-    b.legacy(trunk, obj, tx.TRUNK)
+    v, tris = cylinder(rng.uniform(0.12, 0.22), h, resolution=8, split=1)
+    b.add(v + [x, y, KERB_HEIGHT + h / 2], tris, obj, tx.TRUNK)
     r = rng.uniform(1.5, 2.8)
-    crown = o3d.geometry.TriangleMesh.create_sphere(radius=1.0, resolution=8)
-    v = np.asarray(crown.vertices)
+    v, crown = uv_sphere(1.0, resolution=8)
     bump = 1.0 + 0.25 * (tx.value_noise3(v * 1.7 + rng.uniform(0, 100, 3), 77) - 0.5) * 2
     v = v * bump[:, None] * np.array([r, r, r * rng.uniform(0.8, 1.2)])
     v += [x, y, KERB_HEIGHT + h + 0.7 * r]
-    b.add(v, np.asarray(crown.triangles), obj, tx.FOLIAGE)
+    b.add(v, crown, obj, tx.FOLIAGE)
 
 
 def _pole(b: MeshBuilder, rng, p, inward, along):
@@ -192,20 +281,19 @@ def _pole(b: MeshBuilder, rng, p, inward, along):
         return
     h = rng.uniform(6.0, 8.0) if kind == "light" else rng.uniform(2.4, 3.0)
     obj = b.new_object("pole", [0.5, 0.52, 0.55])
-    pole = o3d.geometry.TriangleMesh.create_cylinder(radius=0.09, height=h, resolution=8)
-    pole.translate([p[0], p[1], KERB_HEIGHT + h / 2])
-    b.legacy(pole, obj, tx.POLE)
+    v, tris = cylinder(0.09, h, resolution=8, split=4)
+    b.add(v + [p[0], p[1], KERB_HEIGHT + h / 2], tris, obj, tx.POLE)
     if kind == "light":
         arm = 1.6
         c = np.r_[p - inward * arm / 2, KERB_HEIGHT + h - 0.1]
-        yaw = np.arctan2(inward[1], inward[0])
+        yaw = float(exact.atan2(inward[1], inward[0]))
         b.box(c, [arm, 0.12, 0.12], yaw, obj, tx.POLE)
         b.box(np.r_[p - inward * arm, KERB_HEIGHT + h - 0.25], [0.7, 0.35, 0.2], yaw, obj, tx.LAMP)
         return
     shape = int(rng.integers(0, 2))
     c = np.r_[p - 0.06 * along, KERB_HEIGHT + h - 0.25]
     sign = b.new_object("sign", [0.8, 0.8, 0.8], (c[0], c[1], c[2], shape))
-    yaw = np.arctan2(along[1], along[0])
+    yaw = float(exact.atan2(along[1], along[0]))
     b.box(c, [0.03, 0.62, 0.62], yaw, sign, tx.SIGN)
 
 
@@ -213,7 +301,7 @@ def _fence(b: MeshBuilder, rng, start, along, length):
     obj = b.new_object("fence", [[0.45, 0.3, 0.18], [0.2, 0.32, 0.2], [0.5, 0.5, 0.52]][
         rng.integers(3)])
     h = rng.uniform(1.1, 1.8)
-    yaw = np.arctan2(along[1], along[0])
+    yaw = float(exact.atan2(along[1], along[0]))
     n_posts = max(int(length / 2.0), 1) + 1
     for i in range(n_posts):
         q = start + along * (length * i / (n_posts - 1))
@@ -277,20 +365,18 @@ def _car(b: MeshBuilder, rng, x, y, yaw):
     l, w = rng.uniform(3.8, 4.8), rng.uniform(1.7, 1.95)
     hb, hc = rng.uniform(0.65, 0.85), rng.uniform(0.45, 0.6)
     obj = b.new_object("car", color, (x, y, 0.0, yaw, l, w, 0.3 + hb + hc))
-    c, s = np.cos(yaw), np.sin(yaw)
+    s, c = (float(v) for v in exact.sincos(yaw))
     fwd, left = np.array([c, s]), np.array([-s, c])
     b.box([x, y, 0.3 + hb / 2], [l, w, hb], yaw, obj, tx.CAR_BODY)
+    # the wheel's axis along the car's left: x by 90 degrees, then the car's yaw about z
+    R_wheel = exact.matmul(exact.rotation_z(yaw), exact.rotation_zyx(0.0, 0.0, np.pi / 2))
     cab = np.array([x, y]) - fwd * rng.uniform(0.0, 0.4)
     b.box(np.r_[cab, 0.3 + hb + hc / 2], [l * 0.55, w * 0.88, hc], yaw, obj, tx.CAR_GLASS)
     for sx in (-1, 1):
         for sy in (-1, 1):
-            wheel = o3d.geometry.TriangleMesh.create_cylinder(radius=0.32, height=0.22,
-                                                              resolution=10)
-            R = o3d.geometry.get_rotation_matrix_from_xyz([np.pi / 2, 0, yaw])
-            wheel.rotate(R, center=[0, 0, 0])
+            v, tris = cylinder(0.32, 0.22, resolution=10, split=4)
             q = np.array([x, y]) + fwd * sx * (l / 2 - 0.75) + left * sy * (w / 2 - 0.08)
-            wheel.translate([q[0], q[1], 0.32])
-            b.legacy(wheel, obj, tx.TIRE)
+            b.add(exact.matmul(v, R_wheel.T) + [q[0], q[1], 0.32], tris, obj, tx.TIRE)
     b.obj_params[obj][7] = 0.3 + hb + hc  # roof height
 
 

@@ -13,10 +13,11 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 
+from .. import exact
 from ..errors import InputError
 from ..geometry import transform_points
-from .camera import INVALID, pixel_rays
-from .scene import Scene
+from .camera import pixel_rays
+from .scene import INVALID, Scene
 
 META = "synth.json"
 
@@ -41,7 +42,7 @@ def update_meta(root: Path, key: str, entries: dict, **fields) -> None:
 def id_image(scene: Scene, K: np.ndarray, width: int, height: int,
              T_map_cam: np.ndarray) -> np.ndarray:
     """(height, width) int32 object id seen at each pixel centre (0 = sky)."""
-    d = (pixel_rays(K, width, height) @ T_map_cam[:3, :3].T).astype(np.float32)
+    d = exact.matmul(pixel_rays(K, width, height), T_map_cam[:3, :3].T).astype(np.float32)
     o = np.broadcast_to(T_map_cam[:3, 3].astype(np.float32), d.shape)
     ans = scene.raycaster.cast_rays(o3d.core.Tensor(np.concatenate([o, d], axis=1)))
     prim = ans["primitive_ids"].numpy()

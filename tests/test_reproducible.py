@@ -1,0 +1,126 @@
+"""Same commit, same seed, same bytes on every machine (docs/REPRODUCIBILITY.md).
+
+The tiny synthetic raw data and their prepared pairs must match the committed golden checksums
+(tests/golden/tiny.json) here, and again in a process whose BLAS kernel, numpy SIMD loops,
+glibc libm variants, OpenCV dispatch and libjpeg-turbo SIMD are all switched to other code
+paths, as another machine would pick them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from golden import GOLDEN, PREPS, checksums, prepare
+
+from corri2p import exact
+
+REPO = Path(__file__).resolve().parent.parent
+
+# Code paths another x86-64 machine may take: OpenBLAS's Haswell or SSE3 kernels instead of
+# this CPU's, numpy without AVX-512 / AVX2 / FMA loops, glibc's libm without its FMA and AVX2
+# variants, OpenCV without its dispatched SIMD, libjpeg-turbo without SIMD, one OpenMP thread.
+OTHER_MACHINE = {
+    "OPENBLAS_CORETYPE": "Prescott",
+    "NPY_DISABLE_CPU_FEATURES": "AVX512F AVX512CD AVX512_SKX AVX2 FMA3 F16C AVX",
+    "GLIBC_TUNABLES": "glibc.cpu.hwcaps=-AVX2,-FMA,-AVX512F,-AVX",
+    "OPENCV_CPU_DISABLE": "AVX512_SKX,AVX2,FMA3,AVX,SSE4_2,SSE4_1,POPCNT,SSSE3,FP16",
+    "JSIMD_FORCENONE": "1",
+    "OMP_NUM_THREADS": "1",
+}
+
+
+@pytest.fixture(scope="module")
+def golden():
+    return json.loads(GOLDEN.read_text())
+
+
+@pytest.fixture(scope="module")
+def here(synth_kitti_root, synth_nuscenes_root, tmp_path_factory):
+    raw = {"kitti": synth_kitti_root, "nuscenes": synth_nuscenes_root}
+    base = tmp_path_factory.mktemp("golden")
+    prepared = {name: prepare(name, raw[src], base / name) for name, (src, _, _) in PREPS.items()}
+    return checksums(raw, prepared)
+
+
+def _diff(a: dict, b: dict) -> list[str]:
+    return [f"{folder}/{f}" for folder in sorted(set(a) | set(b))
+            for f in sorted(set(a.get(folder, {})) | set(b.get(folder, {})))
+            if a.get(folder, {}).get(f) != b.get(folder, {}).get(f)]
+
+
+def test_golden_checksums(here, golden):
+    changed = _diff(here, golden)
+    assert not changed, (f"{len(changed)} files differ from {GOLDEN} (first: {changed[:5]}); "
+                         "if the change is deliberate, run `python tests/golden.py`")
+
+
+def test_same_bytes_under_other_kernels(golden):
+    env = {**os.environ, **OTHER_MACHINE, "PYTHONPATH": str(REPO)}
+    proc = subprocess.run([sys.executable, str(REPO / "tests" / "golden.py"), "--print"],
+                          capture_output=True, text=True, env=env, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    other = json.loads(proc.stdout.strip().splitlines()[-1])
+    changed = _diff(other, golden)
+    assert not changed, f"{len(changed)} files differ under {OTHER_MACHINE}: {changed[:5]}"
+
+
+def test_the_switches_do_change_the_kernels():
+    """The environment above really reaches other code paths: numpy's own sin and matmul give
+    other bits under it (so the test above is not vacuous), exact's do not."""
+    code = ("import numpy as np, hashlib, corri2p.exact as E\n"
+            "x = np.random.default_rng(0).uniform(-50, 50, 100000)\n"
+            "A = np.random.default_rng(1).normal(size=(1000, 3)); R = A[:3].T\n"
+            "h = lambda a: hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()\n"
+            "print(h(np.sin(x)), h(A @ R), h(np.exp(x)), h(E.sin(x)), h(E.matmul(A, R)),"
+            " h(E.exp(x)), h(E.atan2(x, x[::-1])))\n")
+    runs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                           env={**os.environ, **extra, "PYTHONPATH": str(REPO)}).stdout.split()
+            for extra in ({}, OTHER_MACHINE)]
+    numpy_same = [a == b for a, b in zip(runs[0][:3], runs[1][:3])]
+    assert not all(numpy_same), "the switches changed none of numpy's kernels"
+    assert runs[0][3:] == runs[1][3:]
+
+
+def test_exact_functions_are_accurate():
+    rng = np.random.default_rng(3)
+    x, y = rng.uniform(-100, 100, 200_000), rng.uniform(-100, 100, 200_000)
+
+    def ulps(a, b):
+        return np.max(np.abs(a - b) / np.spacing(np.maximum(np.abs(b), 1e-300)))
+
+    s, c = exact.sincos(x)
+    assert ulps(s, np.sin(x)) <= 4 and ulps(c, np.cos(x)) <= 4
+    assert ulps(exact.exp(x * 7), np.exp(x * 7)) <= 4
+    assert np.max(np.abs(exact.atan2(y, x) - np.arctan2(y, x))) < 4e-15
+    special = np.array([0.0, -0.0, 1.0, -1.0])
+    for a in special:
+        for b in special:
+            assert exact.atan2(a, b) == pytest.approx(np.arctan2(a, b), abs=1e-15)
+    A, B = rng.normal(size=(7, 5, 3)), rng.normal(size=(3, 4))
+    np.testing.assert_allclose(exact.matmul(A, B), A @ B, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(exact.norm(A), np.linalg.norm(A, axis=-1), rtol=1e-15)
+    with pytest.raises(ValueError, match="shapes"):
+        exact.matmul(A, A)
+
+
+def test_exact_rotations_match_scipy():
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        a = rng.uniform(-3, 3, 3)
+        np.testing.assert_allclose(exact.rotation_zyx(*a),
+                                   Rotation.from_euler("ZYX", a).as_matrix(), atol=1e-15)
+        v = rng.normal(0, 1, 3)
+        R = Rotation.from_rotvec(v).as_matrix()
+        np.testing.assert_allclose(exact.rotation_from_rotvec(v), R, atol=1e-15)
+        q = exact.matrix_to_quaternion(R)
+        x, y, z, w = Rotation.from_matrix(R).as_quat()
+        np.testing.assert_allclose(q, np.sign(w) * np.array([w, x, y, z]), atol=1e-15)
+        np.testing.assert_allclose(exact.quaternion_to_matrix(q * 3.0), R, atol=1e-15)
