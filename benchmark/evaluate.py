@@ -10,7 +10,6 @@ and prints the headline numbers of both averaging schemes.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -21,6 +20,7 @@ from corri2p.errors import InputError, cli_errors  # noqa: E402
 
 @cli_errors
 def main(argv: list[str] | None = None) -> dict:
+    from corri2p import jsonio
     from corri2p.eval.score import score_file
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
@@ -35,7 +35,7 @@ def main(argv: list[str] | None = None) -> dict:
     scores = score_file(args.predictions, test_file)
     out = args.out or args.predictions.parent
     out.mkdir(parents=True, exist_ok=True)
-    (out / "summary.json").write_text(json.dumps(scores.summary, indent=2))
+    (out / "summary.json").write_text(jsonio.dumps(scores.summary, indent=2))
     scores.per_pair.to_csv(out / "per_pair.csv", index=False)
     s, a = scores.summary["paper"], scores.summary["all_pairs"]
     print(f"{args.predictions}: {scores.summary['n_pairs']} test pairs, "

@@ -120,14 +120,15 @@ _EXP = tuple(1.0 / math.factorial(n) for n in range(14))  # Taylor: |r|^14/14! <
 
 def exp(x: np.ndarray | float) -> np.ndarray:
     """``e^x`` of float64 ``x``: ``2^k e^r`` with ``k = rint(x / ln 2)``, ``|r| <= ln2 / 2``,
-    ``e^r`` by its Taylor polynomial of degree 13; 0 below -745 and inf above 709.78."""
+    ``e^r`` by its Taylor polynomial of degree 13 (``ldexp`` overflows to inf above
+    709.78 and underflows through the subnormals to 0 below -745)."""
     x = np.asarray(x, dtype=np.float64)
     xc = np.clip(x, -746.0, 710.0)
     k = np.rint(xc * (1 / math.log(2)))
     r = (xc - k * _LN2_HI) - k * _LN2_LO
     with np.errstate(over="ignore", under="ignore"):
         out = np.ldexp(_horner(r, _EXP), k.astype(np.int32))
-    return np.where(x > 709.78, np.inf, np.where(x < -745.2, 0.0, out))
+    return np.where(x > 710.0, np.inf, np.where(x < -746.0, 0.0, out))
 
 
 _ATAN = tuple((-1.0) ** n / (2 * n + 1) for n in range(12))  # |a|^25/25 < 1e-19 at tan(pi/16)

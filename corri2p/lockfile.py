@@ -49,13 +49,11 @@ def _canonical(name: str) -> str:
 
 def read_lock(path: str | Path = ROOT / LOCK) -> tuple[str | None, dict[str, str]]:
     """``(inputs hash, {canonical name: version})`` of a lock file."""
-    inputs, pins = None, {}
+    pins = {}
     for line in Path(path).read_text().splitlines():
-        if line.startswith("# inputs:"):
-            inputs = line.split(":", 1)[1].strip()
-        elif (m := _PIN.match(line.strip())):
+        if (m := _PIN.match(line.strip())):
             pins[_canonical(m.group(1))] = m.group(2)
-    return inputs, pins
+    return _header(Path(path), "inputs"), pins
 
 
 def write(path: str | Path = ROOT / LOCK) -> Path:
@@ -83,14 +81,27 @@ def check(path: str | Path = ROOT / LOCK) -> list[str]:
     if inputs != inputs_hash():
         problems.append(f"{path}: stale: pyproject.toml's dependencies changed since it was "
                         "written; run `make lock`")
-    installed = {_canonical(d.metadata["Name"]): d.version for d in metadata.distributions()}
+    locked_python = _header(path, "python")
+    here = f"{sys.version_info.major}.{sys.version_info.minor}"
+    if locked_python and ".".join(locked_python.split()[0].split(".")[:2]) != here:
+        problems.append(f"{path}: resolved for Python {locked_python}, this is Python {here}; "
+                        "run `make lock` with this Python")
     for name, version in sorted(pins.items()):
-        have = installed.get(name)
-        if have is None:
+        try:  # the copy `import` finds (not a vendored copy elsewhere on sys.path)
+            have = metadata.version(name)
+        except metadata.PackageNotFoundError:
             problems.append(f"{name}=={version} is locked but not installed")
-        elif have.split("+")[0] != version.split("+")[0]:
+            continue
+        if have != version:  # exactly, local labels too (torch +cpu against +cu130)
             problems.append(f"{name}: {have} installed, {version} locked")
     return problems
+
+
+def _header(path: Path, key: str) -> str | None:
+    for line in path.read_text().splitlines():
+        if line.startswith(f"# {key}:"):
+            return line.split(":", 1)[1].strip()
+    return None
 
 
 if __name__ == "__main__":

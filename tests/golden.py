@@ -1,7 +1,7 @@
 """Golden checksums of the tiny synthetic data and their prepared pairs (tests/golden/tiny.json).
 
-    python tests/golden.py            # regenerate tests/golden/tiny.json (after a deliberate change)
-    python tests/golden.py --print    # print this machine's checksums as JSON
+    python tests/golden.py          # rewrite tests/golden/tiny.json (after a deliberate change)
+    python tests/golden.py --print  # print this machine's checksums as JSON
 
 The tiny data are those of the test fixtures (conftest.py: ``size="tiny"``, seed 0), prepared
 with the prep tests' presets. ``tests/test_reproducible.py`` compares them with the committed

@@ -1,6 +1,7 @@
 """The harness end to end on tiny synthetic KITTI with two methods, and its caches."""
 
 import json
+import shutil
 import sys
 from pathlib import Path
 
@@ -147,3 +148,40 @@ def test_run_cli_takes_overrides_written_after_methods(tiny_data, capsys):
             run.main([*argv, "--data", str(tiny_data)])
         assert e.value.code == 2
         assert msg in capsys.readouterr().err
+
+
+def test_skipped_frames_are_stated_in_the_card_and_run_json(tiny_data, first_run, tmp_path):
+    data = tmp_path / "data"
+    shutil.copytree(tiny_data, data)
+    manifest = json.loads((data / "manifest.json").read_text())
+    manifest["skipped"] = [{"task": "09-000002", "file": "sequences/09/velodyne/000002.bin",
+                            "reason": "truncated scan"}]
+    (data / "manifest.json").write_text(json.dumps(manifest))
+    tmp, _ = first_run
+    lb = run_benchmark(_conf(tiny_data, tmp, data=str(data), leaderboards=str(tmp_path / "lb")))
+    card = (lb / "README.md").read_text()
+    assert "**1 frame(s) skipped by the prep**" in card
+    assert "- `sequences/09/velodyne/000002.bin`: truncated scan" in card
+    run = json.loads((lb / "run.json").read_text())
+    assert run["skipped_frames"]["count"] == 1
+    assert "Skipped frames: none." in (first_run[1] / "README.md").read_text()
+
+
+def test_damaged_caches_are_made_again(first_run, tiny_data, capsys):
+    tmp, _ = first_run
+    root = tmp / "outputs" / "synth-kitti" / "cpu"
+    model = next(root.glob("networks/corri2p-*/model.pt"))
+    pred = next(root.glob("methods/grid_cls_epnp-*/predictions.h5"))
+    model.write_bytes(model.read_bytes()[:-10])  # truncated
+    data = bytearray(pred.read_bytes())
+    data[len(data) // 2] ^= 0x01  # one flipped bit
+    pred.write_bytes(bytes(data))
+    before = _mtimes(root)
+    run_benchmark(_conf(tiny_data, tmp))
+    err = capsys.readouterr().err
+    assert "does not match its checksum record (damaged or replaced); training it again" in err
+    assert "predictions.h5: does not match its checksum record; predicting again" in err
+    after = _mtimes(root)
+    changed = {k.split("/")[1].split("-")[0] for k in after if after[k] != before.get(k)}
+    assert changed == {"corri2p", "grid_cls_epnp"}  # the network, its method, the damaged file
+    assert (model.parent / "model.pt.sha256").is_file()

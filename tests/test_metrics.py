@@ -175,3 +175,17 @@ def test_matching_recall_pair_and_fragment():
     assert r["r_frag"].tolist() == [[0.5, 0.0], [0.5, 0.5]]
     behind = reprojection_errors(uv[:1], -pts[:1], np.eye(4), K)
     assert np.isinf(behind[0])
+
+
+def test_bootstrap_ci_of_a_rate():
+    from corri2p.metrics.pose import bootstrap_ci
+
+    hits = np.r_[np.ones(118), np.zeros(42)]  # 73.75 % of 160 pairs
+    lo, hi = bootstrap_ci(hits)
+    assert lo < hits.mean() < hi
+    assert 0.10 < hi - lo < 0.18  # about +-7 points
+    assert bootstrap_ci(hits) == (lo, hi)  # a pure function of the hits
+    assert bootstrap_ci(np.ones(10)) == (1.0, 1.0)
+    assert all(np.isnan(bootstrap_ci(np.zeros(0))))
+    with pytest.raises(ValueError, match="0/1"):
+        bootstrap_ci(np.array([0.5, 1.0]))

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from golden import GOLDEN, PREPS, checksums, prepare
+from numpy.core._multiarray_umath import __cpu_features__
 
 from corri2p import exact
 
@@ -70,6 +71,9 @@ def test_same_bytes_under_other_kernels(golden):
     assert not changed, f"{len(changed)} files differ under {OTHER_MACHINE}: {changed[:5]}"
 
 
+@pytest.mark.skipif(not __cpu_features__.get("AVX2"),
+                    reason="this CPU has no AVX2: numpy and OpenBLAS already run the baseline "
+                           "code the switches select, so there is nothing to switch away from")
 def test_the_switches_do_change_the_kernels():
     """The environment above really reaches other code paths: numpy's own sin and matmul give
     other bits under it (so the test above is not vacuous), exact's do not."""

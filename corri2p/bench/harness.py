@@ -5,10 +5,16 @@ leaderboards.
 Caches, each keyed by a hash of everything it depends on, so a changed config never reuses a
 stale result and an unchanged one is never recomputed:
 
-- prepared data: ``data/prepared/<preset name>-s<seed>/`` (the prep's own manifest guards it);
+- prepared data: ``data/prepared/<preset name>-s<seed>/`` (the prep's own manifest guards it,
+  and its files are verified against it; a prep that skipped frames is retried, and the skips
+  are stated in the leaderboards and ``run.json``);
 - networks: ``outputs/<dataset>/<profile>/networks/<key>-<hash(train conf, data)>/``;
 - predictions: ``outputs/<dataset>/<profile>/methods/<name>-<hash(method, network, test)>/``
   with ``predictions.h5`` and the resolved ``conf.yaml``.
+
+A cached ``model.pt`` or ``predictions.h5`` is reused only if it matches the ``.sha256`` record
+written beside it when it was made (:mod:`corri2p.filehash`); otherwise it is made again, and
+the run says why.
 """
 
 from __future__ import annotations
@@ -26,8 +32,10 @@ import torch
 from omegaconf import OmegaConf
 from tqdm import tqdm
 
+from .. import jsonio
 from ..conf import conf_hash, conf_to_dict, save_conf
-from ..errors import Corri2pError
+from ..errors import Corri2pError, InputError
+from ..filehash import checksum_matches, record_checksum
 from ..settings import leaderboards_dir, outputs_dir, prepared_dir, raw_dir
 
 __all__ = ["BenchConf", "DATASETS", "run_benchmark", "prepare_dataset"]
@@ -71,6 +79,10 @@ def prepare_dataset(conf: BenchConf) -> Path:
         if not (data / "test.h5").is_file():
             raise Corri2pError(f"{data}: no test.h5 (prepare it with prep/kitti.py or "
                                "prep/nuscenes.py, or leave --data out)")
+        if (data / "manifest.json").is_file():  # made by our prep: its files must match
+            from ..data.engine import verify_outputs
+
+            verify_outputs(data, json.loads((data / "manifest.json").read_text()))
         return data
     from ..data import kitti, nuscenes
     from ..data.presets import load_preset, preset_name
@@ -88,8 +100,64 @@ def prepare_dataset(conf: BenchConf) -> Path:
     out = prepared_dir(f"{conf.dataset}-{name}")
     prep = nuscenes.prepare if "nuscenes" in conf.dataset else kitti.prepare
     prep(raw, out, preset=preset, seed=conf.seed, workers=conf.workers, allow_skips=True,
-         dataset_name=conf.dataset)
+         retry_skips=True, dataset_name=conf.dataset)
     return out
+
+
+def skipped_frames(data: Path) -> list[dict[str, str]]:
+    """The frames the prep of ``data`` skipped (file and reason), from its manifest."""
+    manifest = data / "manifest.json"
+    return json.loads(manifest.read_text()).get("skipped", []) if manifest.is_file() else []
+
+
+def _reusable_model(run_dir: Path) -> bool:
+    """A finished network run that can be reused: ``model.pt`` matches its checksum record (a
+    run from before the records is adopted if it loads as a safe checkpoint). A damaged run is
+    removed, so that it is trained again."""
+    from ..train.checkpoint import load_checkpoint
+
+    model = run_dir / "model.pt"
+    if not model.is_file():
+        return False
+    ok = checksum_matches(model)
+    if ok is None:
+        try:
+            ckpt = load_checkpoint(model)
+            ok = "model" in ckpt and "model_conf" in ckpt
+        except InputError:
+            ok = False
+        if ok:
+            record_checksum(model)
+    if not ok:
+        print(f"{model}: does not match its checksum record (damaged or replaced); "
+              "training it again", file=sys.stderr)
+        shutil.rmtree(run_dir)
+    return ok
+
+
+def _resumable(run_dir: Path) -> bool:
+    """False for an unfinished run whose ``checkpoint.pt`` cannot be read safely (torn, or
+    written by an older corri2p): it starts again instead of failing."""
+    from ..train.checkpoint import load_checkpoint
+
+    ckpt = run_dir / "checkpoint.pt"
+    if not ckpt.is_file():
+        return True
+    try:
+        load_checkpoint(ckpt)
+        return True
+    except InputError as e:
+        print(f"{e}; training {run_dir.name} from the start", file=sys.stderr)
+        return False
+
+
+def _reusable_predictions(path: Path) -> bool:
+    if not path.is_file():
+        return False
+    if checksum_matches(path):
+        return True
+    print(f"{path}: does not match its checksum record; predicting again", file=sys.stderr)
+    return False
 
 
 def _relative(path: Path) -> str:
@@ -149,6 +217,9 @@ def run_benchmark(conf: BenchConf) -> Path:
     if unknown:
         raise Corri2pError(f"method.{unknown[0]}: unknown method (see --list-methods)")
     data = prepare_dataset(conf)
+    skipped = skipped_frames(data)
+    for s in skipped:
+        print(f"skipped frame: {s['file']}: {s['reason']}", file=sys.stderr)
     test_file = data / "test.h5"
     out_root = (Path(conf.outputs) if conf.outputs else outputs_dir()) / conf.dataset / conf.profile
     fingerprint = _data_fingerprint(data)
@@ -177,9 +248,12 @@ def run_benchmark(conf: BenchConf) -> Path:
 
     unique_runs = {d: k for k, (_, d) in reversed(list(networks.items()))}
     stages = [_Stage("train", k) for d, k in unique_runs.items()
-              if conf.overwrite or not (d / "model.pt").exists()]
-    stages += [_Stage("predict", n) for n, (_, d) in methods.items()
-               if conf.overwrite or conf.overwrite_eval or not (d / "predictions.h5").exists()]
+              if conf.overwrite or not _reusable_model(d)]
+    retrained = {networks[s.name][1] for s in stages}
+    stages += [_Stage("predict", n) for n, (spec, d) in methods.items()
+               if conf.overwrite or conf.overwrite_eval
+               or any(networks[k][1] in retrained for k in spec.networks)
+               or not _reusable_predictions(d / "predictions.h5")]
     bar = tqdm(total=len(stages) + len(methods) + 1, desc="benchmark", unit="stage",
                dynamic_ncols=True, file=sys.stderr, disable=None)
 
@@ -187,6 +261,8 @@ def run_benchmark(conf: BenchConf) -> Path:
     for stage in (s for s in stages if s.kind == "train"):
         tconf, run_dir = networks[stage.name]
         if conf.overwrite and run_dir.exists():
+            shutil.rmtree(run_dir)
+        elif not _resumable(run_dir):
             shutil.rmtree(run_dir)
         run_dir.parent.mkdir(parents=True, exist_ok=True)
         train_jobs.append((f"train {stage.name}", OmegaConf.merge(tconf, {
@@ -216,7 +292,7 @@ def run_benchmark(conf: BenchConf) -> Path:
         pred_path = mdir / "predictions.h5"
         pred = read_predictions(pred_path)
         scores = score_predictions(pred, test_file)
-        (mdir / "summary.json").write_text(json.dumps(scores.summary, indent=2, default=float))
+        (mdir / "summary.json").write_text(jsonio.dumps(scores.summary, indent=2))
         results.append(MethodResult(spec, scores, pred.attrs, pred_path))
         bar.update(1)
 
@@ -232,6 +308,7 @@ def run_benchmark(conf: BenchConf) -> Path:
         "points": attrs.get("num_points"),
         "image": "x".join(str(x) for x in attrs.get("crop_hw", attrs.get("image_hw", []))),
         "profile": conf.profile,
+        "skipped_frames": skipped,
     }
     lb = Path(conf.leaderboards) if conf.leaderboards else leaderboards_dir() / conf.dataset
     write_leaderboards(results, lb, protocol, test_file)
@@ -248,12 +325,13 @@ def run_benchmark(conf: BenchConf) -> Path:
                     + "\n".join(lines) + "\n")
     if lb.resolve().parent == leaderboards_dir().resolve():  # a folder of the suite's index
         write_root_index(lb.parent)
-    (lb / "run.json").write_text(json.dumps({
+    (lb / "run.json").write_text(jsonio.dumps({
         "methods": [r.spec.name for r in results], "profile": conf.profile,
         "data": _relative(data), "seconds": round(time.perf_counter() - t0, 1),
         "network_train_seconds": {k: _train_seconds(d) for k, (_, d) in networks.items()},
         "net_overrides": net_over, "method_overrides": meth_over,
-    }, indent=2, default=str))
+        "skipped_frames": {"count": len(skipped), "frames": skipped},
+    }, indent=2))
     bar.update(1)
     bar.close()
     return lb

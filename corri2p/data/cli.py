@@ -25,6 +25,9 @@ def add_prep_args(p: argparse.ArgumentParser, preset: str, dataset: str) -> None
     p.add_argument("--overwrite", action="store_true", help="replace different existing output")
     p.add_argument("--allow-skips", action="store_true",
                    help="exit 0 even if bad frames were skipped")
+    p.add_argument("--verify", choices=["quick", "full"], default="quick",
+                   help="check of a finished folder before reuse: quick (sizes, test files' "
+                        "sha256, quick hash of train.h5) or full (every sha256)")
     p.add_argument("--dataset-name", default=dataset, help=argparse.SUPPRESS)
     p.add_argument("overrides", nargs="*", help="preset overrides, e.g. voxel_size=0.2")
 
@@ -34,7 +37,8 @@ def prep_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     return {"preset": args.preset, "seed": args.seed, "workers": args.workers,
             "num_shards": args.num_shards, "shard_index": args.shard_index,
             "overwrite": args.overwrite, "allow_skips": args.allow_skips,
-            "overrides": list(args.overrides), "dataset_name": args.dataset_name}
+            "overrides": list(args.overrides), "dataset_name": args.dataset_name,
+            "verify": args.verify}
 
 
 def report(result) -> None:

@@ -4,11 +4,15 @@ A prep step is a list of :class:`Task` (one raw frame each, assigned to a split)
 top-level function ``process(task, params) -> list[pair]`` that may raise
 :class:`~corri2p.errors.InputError` for bad input. The engine
 
-1. refuses to touch an output folder holding different work unless ``overwrite``;
+1. refuses to touch an output folder holding different work unless ``overwrite`` (the
+   fingerprint covers the parameters, the task list and the pair format version), and reuses a
+   finished one only after verifying its files against the manifest (:func:`verify_outputs`);
 2. runs the tasks of this shard in a process pool (or in-process with ``workers=0``), writing
    each task's result atomically to ``OUT/.staging/<task id>.npz`` (or a ``.skip.json`` with the
-   file and the reason), so a killed run, even by ``kill -9``, loses at most the tasks in flight
-   and a rerun of the same command continues where it stopped;
+   file and the reason of an :class:`~corri2p.errors.InputError`), so a killed run, even by
+   ``kill -9``, loses at most the tasks in flight and a rerun of the same command continues
+   where it stopped (a staged file that does not read back is redone). Any other exception is
+   a bug: it stops the run with its traceback;
 3. once every task of every shard is staged, assembles ``train.h5`` / ``test.h5`` in task order
    (so output never depends on worker count, shard count or completion order), writes
    ``test_poses.csv`` and ``manifest.json``, and removes the staging folder.
@@ -39,10 +43,11 @@ from tqdm import tqdm
 
 from .. import __version__
 from ..errors import Corri2pError, InputError
-from .pairs import FIELDS, PairWriter
+from ..filehash import sha256_file
+from .pairs import FIELDS, FORMAT_VERSION, PairWriter
 
 __all__ = ["Task", "PrepResult", "run_prep", "run_preset_prep", "SkippedFramesError",
-           "Filtered"]
+           "Filtered", "verify_outputs"]
 
 STAGING = ".staging"
 ARRAY_FIELDS = [name for name, (dtype, _) in FIELDS.items() if dtype is not None]
@@ -95,7 +100,10 @@ class SkippedFramesError(Corri2pError):
 
 
 def _safe_id(task_id: str) -> str:
-    return task_id.replace("/", "_")
+    """A file name for a task id: the id with unsafe characters replaced, plus a short hash of
+    the id itself, so that ids such as ``a/b`` and ``a_b`` never share a staging file."""
+    name = "".join(c if c.isalnum() or c in "-." else "_" for c in task_id)
+    return f"{name}-{hashlib.blake2b(task_id.encode(), digest_size=4).hexdigest()}"
 
 
 def _atomic_write_bytes(path: Path, write: Callable[[Any], None]) -> None:
@@ -127,7 +135,8 @@ def _stage_skip(staging: Path, task: Task, path: str, reason: str) -> None:
 
 
 def _run_one(process: Callable, task: Task, params: Mapping[str, Any], staging: str) -> tuple:
-    """Worker body: process one task and stage its result; never raises for bad input."""
+    """Worker body: process one task and stage its result. Bad input (an ``InputError``) is
+    staged as a skip; any other exception is a bug and propagates, stopping the run."""
     staging_path = Path(staging)
     try:
         pairs = process(task, params)
@@ -139,20 +148,25 @@ def _run_one(process: Callable, task: Task, params: Mapping[str, Any], staging: 
     except InputError as e:
         _stage_skip(staging_path, task, e.path, e.problem)
         return task.task_id, 0, (e.path, e.problem)
-    except Exception as e:  # a bug or an unforeseen input: report it with the task, keep going
-        reason = f"unexpected {e.__class__.__name__}: {e}"
-        _stage_skip(staging_path, task, task.task_id, reason)
-        return task.task_id, 0, (task.task_id, reason)
     _stage_result(staging_path, task, pairs)
     return task.task_id, len(pairs), None
 
 
-def _init_worker() -> None:
+def _init_worker(parent: int | None = None) -> None:
     """One thread per worker process: OpenMP and BLAS via the environment (set before the
-    spawn), OpenCV's own pool here."""
+    spawn), OpenCV's own pool here. On Linux the worker also asks the kernel for SIGTERM when
+    its parent dies, so a killed prep (even ``kill -9``) leaves no worker running."""
     import cv2
 
     cv2.setNumThreads(1)
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM))
+        if parent is not None and os.getppid() != parent:  # it died before the line above
+            os._exit(1)
 
 
 @contextmanager
@@ -164,7 +178,7 @@ def one_thread_pool(workers: int) -> Iterator[ProcessPoolExecutor]:
     os.environ.update({k: "1" for k in keys})
     try:
         with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
-                                 initializer=_init_worker) as pool:
+                                 initializer=_init_worker, initargs=(os.getpid(),)) as pool:
             yield pool
     finally:
         for k, v in saved.items():
@@ -174,26 +188,91 @@ def one_thread_pool(workers: int) -> Iterator[ProcessPoolExecutor]:
                 os.environ[k] = v
 
 
+STAGED = (".npz", ".skip.json", ".filtered.json")
+
+
 def _is_staged(staging: Path, task: Task) -> bool:
     sid = _safe_id(task.task_id)
-    return any((staging / f"{sid}{ext}").exists() for ext in (".npz", ".skip.json",
-                                                                ".filtered.json"))
+    return any((staging / f"{sid}{ext}").exists() for ext in STAGED)
+
+
+def _drop_unreadable_staging(staging: Path) -> list[Path]:
+    """Remove staged results that do not read back (a torn or edited file): their frames are
+    redone. Returns the removed files."""
+    import zipfile
+
+    bad = []
+    for f in sorted(staging.iterdir()):
+        try:
+            if f.name.endswith(".npz"):
+                with zipfile.ZipFile(f) as z:
+                    if z.testzip() is not None:
+                        raise ValueError("CRC mismatch")
+            elif f.name.endswith(".json") and f.name != "params.json":
+                json.loads(f.read_text())
+        except (OSError, ValueError, zipfile.BadZipFile):
+            f.unlink(missing_ok=True)
+            bad.append(f)
+    return bad
 
 
 def params_fingerprint(params: Mapping[str, Any]) -> str:
     return hashlib.sha256(json.dumps(params, sort_keys=True, default=str).encode()).hexdigest()
 
 
-def sha256_file(path: Path, chunk: int = 1 << 22) -> str:
-    h = hashlib.sha256()
+QUICK_BYTES = 1 << 20
+
+
+def quick_hash(path: Path) -> str:
+    """sha256 of a file's size, first MiB and last MiB: a cheap check of a large file that a
+    truncation, an append or an edit near either end changes."""
+    size = path.stat().st_size
+    h = hashlib.sha256(str(size).encode())
     with open(path, "rb") as fh:
-        while block := fh.read(chunk):
-            h.update(block)
+        h.update(fh.read(QUICK_BYTES))
+        if size > QUICK_BYTES:
+            fh.seek(max(size - QUICK_BYTES, QUICK_BYTES))
+            h.update(fh.read(QUICK_BYTES))
     return h.hexdigest()
 
 
-def _check_output_folder(out: Path, fingerprint: str, overwrite: bool) -> bool:
-    """Return True if ``out`` already holds the finished result of exactly this work."""
+# files checked by their full sha256 on every reuse (they decide the scores, and are small);
+# the rest (train.h5) by size and quick_hash, and fully with verify="full"
+ALWAYS_FULL = ("test.h5", "test_poses.csv")
+
+
+def verify_outputs(out: Path, manifest: Mapping[str, Any], full: bool = False) -> None:
+    """Check the files a manifest lists against the folder: presence, size, and the sha256
+    (test files always; every file with ``full``) or the quick hash. Raises
+    :class:`~corri2p.errors.Corri2pError` naming the first file that does not match."""
+    sums = manifest.get("checksums", {})
+    sizes = manifest.get("sizes", {})
+    quick = manifest.get("quick_checksums", {})
+    for name in sorted(set(sums) | {f"{s}.h5" for s, n in manifest.get("counts", {}).items()
+                                    if n}):
+        path = out / name
+        if not path.is_file():
+            raise Corri2pError(f"{path}: missing from the prepared folder (listed in its "
+                               "manifest.json); pass --overwrite to prepare it again")
+        if name in sizes and path.stat().st_size != sizes[name]:
+            raise Corri2pError(f"{path}: {path.stat().st_size} bytes, the manifest says "
+                               f"{sizes[name]} (truncated or replaced); pass --overwrite")
+        if full or name in ALWAYS_FULL or name not in quick:
+            ok = sha256_file(path) == sums.get(name)
+        else:
+            ok = quick_hash(path) == quick[name]
+        if not ok:
+            raise Corri2pError(f"{path}: its checksum differs from the manifest's (the file was "
+                               "changed after it was written); pass --overwrite to prepare it "
+                               "again")
+
+
+def _check_output_folder(out: Path, fingerprint: str, overwrite: bool, verify: str = "quick",
+                         retry_skips: bool = False) -> bool:
+    """Return True if ``out`` already holds the finished, verified result of exactly this work
+    (with ``retry_skips``, also one that skipped no frame)."""
+    if out.exists() and not out.is_dir():
+        raise Corri2pError(f"{out}: --out is a file, not a folder")
     manifest = out / "manifest.json"
     staging_params = out / STAGING / "params.json"
     existing = None
@@ -203,20 +282,43 @@ def _check_output_folder(out: Path, fingerprint: str, overwrite: bool) -> bool:
         except json.JSONDecodeError:
             existing = "unreadable"
     elif staging_params.exists():
-        existing = json.loads(staging_params.read_text()).get("fingerprint")
+        try:
+            existing = json.loads(staging_params.read_text()).get("fingerprint")
+        except json.JSONDecodeError:
+            existing = "unreadable"
     elif out.exists() and any(out.glob("*.h5")):
         existing = "unknown"
+    if existing == fingerprint and manifest.exists():
+        done = json.loads(manifest.read_text())
+        try:
+            verify_outputs(out, done, full=verify == "full")
+        except Corri2pError:
+            if not overwrite:
+                raise
+            print(f"{out}: the prepared files do not match their manifest; preparing again",
+                  file=sys.stderr)
+        else:
+            if not (retry_skips and done.get("skipped")):
+                return True
+            print(f"{out}: {len(done['skipped'])} frame(s) were skipped last time; preparing "
+                  "again to retry them", file=sys.stderr)
+        _clear_outputs(out)
+        return False
     if existing is None or existing == fingerprint:
-        return existing == fingerprint and manifest.exists()
+        return False
     if not overwrite:
         raise Corri2pError(
             f"{out}: holds prepared data of different parameters or inputs; "
             "pass --overwrite to replace it, or choose another --out"
         )
+    _clear_outputs(out)
+    return False
+
+
+def _clear_outputs(out: Path) -> None:
     for name in ("train.h5", "test.h5", "test_poses.csv", "manifest.json"):
         (out / name).unlink(missing_ok=True)
     shutil.rmtree(out / STAGING, ignore_errors=True)
-    return False
 
 
 def _execute(
@@ -324,6 +426,8 @@ def run_prep(
     allow_skips: bool = False,
     compression: str | None = None,
     desc: str = "prep",
+    verify: str = "quick",
+    retry_skips: bool = False,
 ) -> PrepResult:
     """Run a prep step resumably; see the module docstring.
 
@@ -340,6 +444,10 @@ def run_prep(
         num_shards, shard_index: run only tasks ``i`` with ``i % num_shards == shard_index``;
             a later run with ``num_shards=1`` (the merge) finishes what is left and assembles.
         allow_skips: do not raise :class:`SkippedFramesError` when frames were skipped.
+        verify: how a finished folder is checked before reuse: ``quick`` (sizes, full sha256
+            of the test files, a quick hash of the rest) or ``full`` (every sha256).
+        retry_skips: prepare a finished folder again if it skipped frames (the harness's
+            choice: a frame skipped for a bad input is retried once the input is fixed).
     Returns:
         A :class:`PrepResult`.
     """
@@ -350,8 +458,15 @@ def run_prep(
     ids = [t.task_id for t in tasks]
     if len(set(ids)) != len(ids):
         raise Corri2pError("duplicate task ids")
-    fingerprint = params_fingerprint(params)
-    if _check_output_folder(out, fingerprint, overwrite):
+    # what shapes the output: the parameters, every task (so another sequence list is other
+    # work) and the pair format
+    fingerprint = params_fingerprint({
+        "params": params, "format_version": FORMAT_VERSION,
+        "tasks": hashlib.sha256(json.dumps([[t.task_id, t.split] for t in tasks]).encode()
+                                ).hexdigest()})
+    if verify not in ("quick", "full"):
+        raise Corri2pError(f"verify must be 'quick' or 'full', not {verify!r}")
+    if _check_output_folder(out, fingerprint, overwrite, verify, retry_skips):
         manifest = json.loads((out / "manifest.json").read_text())
         print(f"{out}: already prepared with these parameters "
               f"({manifest['counts']}); nothing to do", file=sys.stderr)
@@ -361,11 +476,20 @@ def run_prep(
             raise SkippedFramesError(result.skipped, out)
         return result
     staging = out / STAGING
-    staging.mkdir(parents=True, exist_ok=True)
+    try:
+        staging.mkdir(parents=True, exist_ok=True)
+        probe = staging / f".write-test{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        raise Corri2pError(f"{out}: cannot write the output folder ({e.strerror})") from None
     (staging / "params.json").write_text(json.dumps({"fingerprint": fingerprint,
                                                      "params": params}, default=str))
     for stale in staging.glob("*.tmp*"):
         stale.unlink(missing_ok=True)
+    for bad in _drop_unreadable_staging(staging):
+        print(f"{bad}: a staged result that does not read back; its frame is redone",
+              file=sys.stderr)
 
     mine = [t for i, t in enumerate(tasks) if i % num_shards == shard_index]
     todo = [t for t in mine if not _is_staged(staging, t)]
@@ -408,6 +532,8 @@ def run_prep(
         "skipped": skipped,
         "filtered": filtered,
         "checksums": {p.name: sha256_file(p) for p in outputs},
+        "sizes": {p.name: p.stat().st_size for p in outputs},
+        "quick_checksums": {p.name: quick_hash(p) for p in outputs},
     }
     tmp = out / "manifest.json.partial"
     tmp.write_text(json.dumps(manifest, indent=2, default=str))
@@ -440,10 +566,16 @@ def run_preset_prep(
 ) -> PrepResult:
     """:func:`run_prep` for a prep preset ``conf``: the parameters every task receives are the
     preset's plus ``seed`` (and ``extra_params``); the pair files carry the preset's name and
-    parameters. ``run_options``: workers, num_shards, shard_index, overwrite, allow_skips."""
+    parameters. ``run_options``: workers, num_shards, shard_index, overwrite, allow_skips,
+    verify, retry_skips. An output folder inside the raw root is refused (it would write into
+    the raw tree)."""
     from ..conf import conf_to_dict
     from .presets import preset_name
 
+    root_r, out_r = Path(root).resolve(), Path(out).resolve()
+    if out_r == root_r or root_r in out_r.parents:
+        raise Corri2pError(f"{out}: --out lies inside the raw data root {root}; choose a folder "
+                           "outside it")
     preset = conf_to_dict(conf)
     name = preset_name(conf)
     params = {**preset, **(extra_params or {}), "seed": int(seed), "preset": name,

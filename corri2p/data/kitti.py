@@ -197,6 +197,8 @@ def prepare(
     overwrite: bool = False,
     allow_skips: bool = False,
     overrides: Sequence[str] = (),
+    verify: str = "quick",
+    retry_skips: bool = False,
     dataset_name: str = "kitti",
 ) -> PrepResult:
     """Prepare KITTI odometry (or synthetic data in its layout) into ``out/{train,test}.h5``.
@@ -218,4 +220,5 @@ def prepare(
     return run_preset_prep(
         process_frame, tasks, out, conf, seed=seed, root=root, dataset_name=dataset_name,
         inputs=inputs, workers=workers, num_shards=num_shards, shard_index=shard_index,
-        overwrite=overwrite, allow_skips=allow_skips)
+        overwrite=overwrite, allow_skips=allow_skips,
+        verify=verify, retry_skips=retry_skips)

@@ -110,6 +110,16 @@ def _camera_candidates(nusc, lidar_sd, max_dist: float) -> list[dict[str, Any]]:
     return sorted(out, key=lambda s: s["timestamp"])
 
 
+def _inside(root: Path, rel: str, table_dir: Path) -> Path:
+    """``root / rel``, refusing a ``filename`` field that leaves the dataset root (an absolute
+    path or ``..``): the prep reads only files of the dataset."""
+    path = (root / rel).resolve()
+    if Path(rel).is_absolute() or not path.is_relative_to(root.resolve()):
+        raise InputError(table_dir / "sample_data.json",
+                         f"filename {rel!r} points outside the dataset root {root}")
+    return path
+
+
 def _split_scenes(version: str) -> dict[str, str]:
     """scene name -> split, per the protocol: trainval trains, test tests, mini by its split."""
     from nuscenes.utils import splits
@@ -154,6 +164,8 @@ def list_tasks(root: str | Path, versions: Sequence[str], conf: Mapping[str, Any
                            "T_cam_lidar": exact.compose(T_cam_global,
                                                           T_global_lidar[i + o]).tolist()}
                           for o in offsets if 0 <= i + o < len(chain)]
+                for rel in [cam["filename"]] + [sw["file"] for sw in sweeps]:
+                    _inside(root, rel, table_dir=root / version)
                 stats["kept_sweeps"] += 1
                 tasks.append(Task(
                     f"{scene['name']}-{i:05d}", split,
@@ -239,6 +251,8 @@ def prepare(
     overwrite: bool = False,
     allow_skips: bool = False,
     overrides: Sequence[str] = (),
+    verify: str = "quick",
+    retry_skips: bool = False,
     dataset_name: str = "nuscenes",
 ) -> PrepResult:
     """Prepare nuScenes releases into ``out/{train,test}.h5`` (see the module docstring).
@@ -258,4 +272,5 @@ def prepare(
         process_sample, tasks, out, conf, seed=seed, root=root, dataset_name=dataset_name,
         inputs={"root": str(root), "versions": list(versions), **stats},
         extra_params={"versions": list(versions)}, workers=workers, num_shards=num_shards,
-        shard_index=shard_index, overwrite=overwrite, allow_skips=allow_skips)
+        shard_index=shard_index, overwrite=overwrite, allow_skips=allow_skips,
+        verify=verify, retry_skips=retry_skips)

@@ -6,7 +6,6 @@ the paper's number beside ours where the paper reports one.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,6 +14,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from .. import jsonio
 from ..methods.spec import MethodSpec
 from .figures import finish_figure
 from .score import Scores
@@ -291,7 +291,7 @@ def write_leaderboards(results: Sequence[MethodResult], out: str | Path,
         r.scores.per_pair.to_csv(p, index=False)
         written.append(p)
     summary = {r.spec.name: {"label": r.spec.label, **r.scores.summary} for r in results}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    (out / "summary.json").write_text(jsonio.dumps(summary, indent=2))
     written.append(out / "summary.json")
     written.append(_write_index(out, written, protocol, results))
     return written
@@ -312,7 +312,15 @@ def _write_index(out: Path, written: list[Path], protocol: dict[str, Any],
     lines = [f"# Leaderboards: {protocol['dataset']} (profile `{protocol['profile']}`)", "",
              f"Protocol: perturbation {protocol['perturbation']}; image {protocol['image']}; "
              f"{protocol['points']} points per cloud. Methods: "
-             + ", ".join(f"`{r.spec.name}`" for r in results) + ".", "", "## Tables", ""]
+             + ", ".join(f"`{r.spec.name}`" for r in results) + ".", ""]
+    skipped = protocol.get("skipped_frames") or []
+    if skipped:
+        lines += [f"**{len(skipped)} frame(s) skipped by the prep** (bad input; the test set "
+                  "lacks their pairs, and the next run retries them):", ""]
+        lines += [f"- `{s['file']}`: {s['reason']}" for s in skipped] + [""]
+    else:
+        lines += ["Skipped frames: none.", ""]
+    lines += ["## Tables", ""]
     for name, title in TABLES.items():
         if f"{name}.md" in names:
             lines.append(f"- [{title}]({name}.md) ([CSV]({name}.csv))")

@@ -20,7 +20,9 @@ corr_uv            (M,) vlen        float32   its matched pixel, flattened (u0, 
 ================== ================ ========= ===============================================
 
 Grid fields (``img_overlap``, ``corr_uv``) use the output grid at stride ``grid_stride`` (file
-attribute): its intrinsics are ``scale_intrinsics(K, 1 / grid_stride)`` of the test image.
+attribute, required with them): its intrinsics are ``scale_intrinsics(K, 1 / grid_stride)`` of
+the test image. The reader checks every field's shape and type and refuses a malformed one with
+an :class:`~corri2p.errors.InputError` naming the field.
 """
 
 from __future__ import annotations
@@ -55,6 +57,7 @@ class Predictions:
     valid: np.ndarray
     attrs: dict[str, Any] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)  # every optional field present
+    path: str = "predictions"  # the file it was read from (for error messages)
 
     def index(self) -> dict[str, int]:
         return {p: i for i, p in enumerate(self.pair_id)}
@@ -111,8 +114,58 @@ def write_predictions(path: str | Path, rows: list[Mapping[str, Any]],
     return path
 
 
+def _int_attr(path: Path, h: h5py.File, name: str, default: int | None) -> int | None:
+    if name not in h.attrs:
+        return default
+    v = h.attrs[name]
+    v = v.decode() if isinstance(v, bytes) else v
+    try:
+        as_float = float(v)
+    except (TypeError, ValueError):
+        raise InputError(path, f"attribute {name}={v!r} is not an integer") from None
+    if not np.isfinite(as_float) or as_float != int(as_float):
+        raise InputError(path, f"attribute {name}={v!r} is not an integer")
+    return int(as_float)
+
+
+def _read_field(path: Path, h: h5py.File, name: str, M: int) -> Any:
+    """One optional field, checked: shape (M,) of its kind for the per-pair scalars, M 1-D
+    arrays for the variable-length fields, (M, h, w) for img_overlap."""
+    ds = h[name]
+    if not isinstance(ds, h5py.Dataset):
+        raise InputError(path, f"{name}: not a dataset")
+    try:
+        if name in VLEN:
+            if ds.shape != (M,):
+                raise ValueError(f"shape {ds.shape}, expected ({M},) variable-length arrays")
+            values = [np.asarray(x) for x in ds[:]]
+            kind = "iub" if name != "corr_uv" else "fiu"
+            for x in values:
+                if x.ndim != 1 or (x.size and x.dtype.kind not in kind):
+                    raise ValueError(f"an entry of dtype {x.dtype} and shape {x.shape}")
+            return values
+        data = ds[()]
+        if name == "img_overlap":
+            if data.ndim != 3 or len(data) != M or data.dtype.kind not in "iub":
+                raise ValueError(f"shape {data.shape} of dtype {data.dtype}, expected "
+                                 f"({M}, h, w) of 0/1")
+            return data
+        if data.shape != (M,):
+            raise ValueError(f"shape {data.shape}, expected ({M},)")
+        kind = {"valid": "biu", "num_corr": "iu", "num_inliers": "iu"}.get(name, "fiu")
+        if data.dtype.kind not in kind:
+            raise ValueError(f"dtype {data.dtype}")
+        if name in ("num_corr", "num_inliers") and (data < 0).any():
+            raise ValueError("negative counts")
+        if name == "valid" and not np.isin(data, (0, 1)).all():
+            raise ValueError("values other than 0 / 1")
+        return data
+    except (ValueError, TypeError, OSError) as e:
+        raise InputError(path, f"{name}: malformed ({e})") from None
+
+
 def read_predictions(path: str | Path) -> Predictions:
-    """Read and validate a predictions file; errors name the file and the problem."""
+    """Read and validate a predictions file; errors name the file, the field and the problem."""
     path = Path(path)
     if not path.is_file():
         raise InputError(path, "no such predictions file")
@@ -124,25 +177,43 @@ def read_predictions(path: str | Path) -> Predictions:
         for name in ("pair_id", "T_est"):
             if name not in h:
                 raise InputError(path, f"not a predictions file: no {name!r} dataset")
-        version = int(h.attrs.get("predictions_version", PREDICTIONS_VERSION))
+        version = _int_attr(path, h, "predictions_version", PREDICTIONS_VERSION)
         if version != PREDICTIONS_VERSION:
             raise InputError(path, f"predictions_version {version}; this corri2p reads "
                                    f"{PREDICTIONS_VERSION}")
-        ids = [s.decode() if isinstance(s, bytes) else str(s) for s in h["pair_id"][:]]
-        T = np.asarray(h["T_est"][:], dtype=np.float64)
+        try:
+            ids = [s.decode() if isinstance(s, bytes) else str(s) for s in h["pair_id"][:]]
+            T = np.asarray(h["T_est"][:], dtype=np.float64)
+        except (ValueError, TypeError, OSError) as e:
+            raise InputError(path, f"pair_id / T_est: malformed ({e})") from None
         if T.shape != (len(ids), 4, 4):
             raise InputError(path, f"T_est has shape {T.shape}, expected ({len(ids)}, 4, 4)")
         if len(set(ids)) != len(ids):
             raise InputError(path, "duplicate pair ids")
+        M = len(ids)
         finite = np.isfinite(T).all(axis=(1, 2))
-        valid = (np.asarray(h["valid"][:], bool) & finite) if "valid" in h else finite
-        extra: dict[str, Any] = {}
-        for name in list(SCALARS) + ["img_overlap"]:
-            if name in h and name != "valid":
-                extra[name] = h[name][:]
-        for name in VLEN:
-            if name in h:
-                extra[name] = [np.asarray(x) for x in h[name][:]]
+        fields = {name: _read_field(path, h, name, M)
+                  for name in [*SCALARS, "img_overlap", *VLEN] if name in h}
+        valid = (fields.pop("valid").astype(bool) & finite) if "valid" in fields else finite
+        extra: dict[str, Any] = fields
+        if ("corr_uv" in extra) != ("corr_point_index" in extra):
+            raise InputError(path, "corr_uv and corr_point_index come together")
+        if "corr_uv" in extra:
+            for i, (idx, uv) in enumerate(zip(extra["corr_point_index"], extra["corr_uv"])):
+                if uv.size != 2 * idx.size:
+                    raise InputError(path, f"corr_uv of {ids[i]} has {uv.size} values for "
+                                           f"{idx.size} matches (2 per match)")
+                if idx.size and idx.min() < 0:
+                    raise InputError(path, f"corr_point_index of {ids[i]} is negative")
+                if not np.isfinite(uv).all():
+                    raise InputError(path, f"corr_uv of {ids[i]} is not finite")
+        grid = any(k in extra for k in ("img_overlap", "corr_uv"))
+        stride = _int_attr(path, h, "grid_stride", None)
+        if grid and stride is None:
+            raise InputError(path, "grid fields (img_overlap / corr_uv) need the grid_stride "
+                                   "attribute (pixels per grid cell)")
+        if stride is not None and stride <= 0:
+            raise InputError(path, f"grid_stride={stride} must be a positive integer")
         attrs = {}
         for k, v in h.attrs.items():
             v = v.decode() if isinstance(v, bytes) else v
@@ -152,4 +223,6 @@ def read_predictions(path: str | Path) -> Predictions:
                 except json.JSONDecodeError:
                     pass
             attrs[k] = v.item() if isinstance(v, np.generic) else v
-    return Predictions(ids, T, valid, attrs, extra)
+        if stride is not None:
+            attrs["grid_stride"] = stride
+    return Predictions(ids, T, valid, attrs, extra, str(path))

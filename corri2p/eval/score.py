@@ -1,8 +1,13 @@
 """Pass two: score a predictions file against the frozen test pairs, from predictions only.
 
 Every test pair is scored; a test pair without a prediction (or with a NaN / invalid estimate)
-is a failure in every denominator. Predictions for pair ids that are not in the test file are an
-error (a predictions file of another test set).
+is a failure in every denominator. An estimate that is not a rigid transform
+(:func:`corri2p.metrics.pose_defects`: scaled, sheared, reflected, a wrong bottom row, not
+finite) is a failure too, counted by reason in ``summary["malformed_poses"]``; a file whose
+every estimate is malformed is refused. Predictions for pair ids that are not in the test file
+are an error (a predictions file of another test set). Grid fields are scored on the grid of
+their ``grid_stride``, which must tile the test image, match ``img_overlap``'s shape, and hold
+every ``corr_uv`` (a file cannot claim a coarser grid than its coordinates are on).
 """
 
 from __future__ import annotations
@@ -60,6 +65,14 @@ def score_predictions(pred: Predictions, test_file: str | Path) -> Scores:
         T_est[have] = pred.T_est[rows[have]]
         valid = np.zeros(M, bool)
         valid[have] = pred.valid[rows[have]]
+        defects = np.full(M, "", dtype=object)
+        defects[valid] = metrics.pose_defects(T_est[valid])
+        malformed = valid & (defects != "")
+        if malformed.any() and malformed.sum() == valid.sum():
+            raise InputError(pred.path, f"every estimate is malformed ({defects[malformed][0]}, "
+                                        f"first: {ids[int(np.flatnonzero(malformed)[0])]}): "
+                                        "T_est must be rigid transforms T_cam_pc")
+        valid &= ~malformed
         errors = metrics.pose_errors(T_est, T_gt, valid)
         per_pair = pd.DataFrame({
             "pair_id": ids,
@@ -67,6 +80,7 @@ def score_predictions(pred: Predictions, test_file: str | Path) -> Scores:
             "valid": errors.valid,
             "rte_m": errors.rte,
             "rre_deg": errors.rre,
+            "pose_defect": defects,
             "rre_geodesic_deg": metrics.rre_geodesic(np.where(errors.valid[:, None, None], T_est,
                                                               np.eye(4)), T_gt),
         })
@@ -84,6 +98,8 @@ def score_predictions(pred: Predictions, test_file: str | Path) -> Scores:
             "n_pairs": M,
             "n_predicted": int(have.sum()),
             "n_missing": errors.n_missing,
+            "malformed_poses": {str(r): int((defects[malformed] == r).sum())
+                                for r in sorted(set(defects[malformed]))},
             "paper": paper,
             "all_pairs": allp,
             "rre_geodesic_mean": float(per_pair["rre_geodesic_deg"].mean()),
@@ -96,7 +112,7 @@ def score_predictions(pred: Predictions, test_file: str | Path) -> Scores:
                 summary[name] = float(np.nanmean(per_pair[name])) if have.any() else float("nan")
         curves = {f"reg_{k}": v for k, v in metrics.registration_recall(errors).items()}
 
-        stride = int(pred.attrs.get("grid_stride", 4))
+        stride = pred.attrs.get("grid_stride")
         need_points = any(k in pred.extra for k in ("pc_overlap", "img_overlap", "corr_uv"))
         if need_points:
             _overlap_and_matching(f, pred, rows, have, image_hw, stride, summary, curves, per_pair)
@@ -107,7 +123,17 @@ def _overlap_and_matching(f: PairFile, pred: Predictions, rows: np.ndarray, have
                           image_hw: tuple[int, int], stride: int, summary: dict[str, Any],
                           curves: dict[str, np.ndarray], per_pair: pd.DataFrame) -> None:
     H, W = image_hw
+    if "img_overlap" in pred.extra or "corr_uv" in pred.extra:
+        if H % stride or W % stride:
+            raise InputError(pred.path, f"grid_stride={stride} does not tile the {W}x{H} test "
+                                        "images")
+    else:
+        stride = stride or 1  # only point fields: no grid is used
     h, w = H // stride, W // stride
+    if "img_overlap" in pred.extra and pred.extra["img_overlap"].shape[1:] != (h, w):
+        raise InputError(pred.path, f"img_overlap is on a {pred.extra['img_overlap'].shape[2]}x"
+                                    f"{pred.extra['img_overlap'].shape[1]} grid, but "
+                                    f"grid_stride={stride} gives {w}x{h} on these test images")
     pc_scores, img_scores, match_errors = [], [], []
     for i in range(len(rows)):
         pair = f[i]
@@ -118,20 +144,28 @@ def _overlap_and_matching(f: PairFile, pred: Predictions, rows: np.ndarray, have
             gt_pc = metrics.gt_point_overlap(pts, pair["T_cam_pc"], pair["K"], W, H)
             pr = pred.extra["pc_overlap"][r].astype(bool) if have[i] else np.zeros_like(gt_pc)
             if pr.shape != gt_pc.shape:
-                raise InputError(f.path, f"pc_overlap of {pair['pair_id']} has {pr.size} flags "
-                                         f"for {gt_pc.size} points")
+                raise InputError(pred.path, f"pc_overlap of {pair['pair_id']} has {pr.size} "
+                                            f"flags for {gt_pc.size} points")
             pc_scores.append(metrics.point_overlap_scores(pr, gt_pc))
         if "img_overlap" in pred.extra:
             gt_img = metrics.gt_pixel_overlap(pts, pair["T_cam_pc"], K_grid, w, h)
             pr = pred.extra["img_overlap"][r].astype(bool) if have[i] else np.zeros_like(gt_img)
             if pr.shape != gt_img.shape:
-                raise InputError(f.path, f"img_overlap has shape {pr.shape}, "
-                                         f"grid is {gt_img.shape}")
+                raise InputError(pred.path, f"img_overlap has shape {pr.shape}, "
+                                            f"grid is {gt_img.shape}")
             img_scores.append(metrics.pixel_overlap_scores(pr, gt_img))
         if "corr_uv" in pred.extra:
             if have[i]:
                 idx = pred.extra["corr_point_index"][r].astype(np.int64)
                 uv = pred.extra["corr_uv"][r].reshape(-1, 2)
+                if idx.size and idx.max() >= len(pts):
+                    raise InputError(pred.path, f"corr_point_index of {pair['pair_id']} reaches "
+                                                f"{idx.max()}, the pair has {len(pts)} points")
+                if uv.size and ((uv < -0.5).any() or (uv[:, 0] >= w - 0.5).any()
+                                or (uv[:, 1] >= h - 0.5).any()):
+                    raise InputError(pred.path, f"corr_uv of {pair['pair_id']} lies outside the "
+                                                f"{w}x{h} grid of grid_stride={stride}: the "
+                                                "matches are not on the grid the file claims")
                 match_errors.append(metrics.reprojection_errors(uv, pts[idx], pair["T_cam_pc"],
                                                                 K_grid))
             else:

@@ -32,9 +32,11 @@ from tqdm import tqdm
 from ..data.pairs import PairDataset
 from ..errors import Corri2pError, InputError
 from ..eval.predictions import write_predictions
+from ..filehash import record_checksum
 from ..geometry import pair_seed, rng_for
 from ..losses import overlap_ground_truth
 from ..models import build_model
+from ..train.checkpoint import load_checkpoint
 from .pipelines import run_pipeline
 from .spec import MethodSpec
 
@@ -56,7 +58,7 @@ def load_network(path: str | Path, device: str | torch.device = "cpu"
         path = path / "model.pt" if (path / "model.pt").is_file() else path / "checkpoint.pt"
     if not path.is_file():
         raise InputError(path, "no trained network (model.pt or checkpoint.pt)")
-    ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    ckpt = load_checkpoint(path)
     if "model_conf" not in ckpt or "model" not in ckpt:
         raise InputError(path, "not a corri2p checkpoint (no model / model_conf)")
     conf = conf or dict(ckpt.get("conf", {}))
@@ -269,6 +271,7 @@ def predict(spec: MethodSpec, run_folder_or_checkpoint: str | Path | Mapping[str
     tmp = out_path.with_name(out_path.name + ".partial")
     write_predictions(tmp, rows, attrs)
     tmp.replace(out_path)
+    record_checksum(out_path)
     return out_path
 
 

@@ -13,7 +13,10 @@ from corri2p.metrics.overlap import (
 from corri2p.metrics.pose import (
     ALL_PAIRS_THRESHOLDS,
     PAPER_THRESHOLDS,
+    RIGID_TOL,
     PoseErrors,
+    bootstrap_ci,
+    pose_defects,
     pose_errors,
     recall_curve,
     registration_recall,
@@ -30,5 +33,5 @@ __all__ = [
     "registration_recall", "rre", "rre_geodesic", "rte", "success_mask", "summarize_all_pairs",
     "summarize_successful", "overlap_scores", "point_overlap_scores", "pixel_overlap_scores",
     "mean_overlap_scores", "gt_point_overlap", "gt_pixel_overlap", "reprojection_errors",
-    "inlier_ratios", "matching_recall",
+    "inlier_ratios", "matching_recall", "RIGID_TOL", "bootstrap_ci", "pose_defects",
 ]

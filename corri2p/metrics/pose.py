@@ -43,7 +43,40 @@ __all__ = [
     "summarize_all_pairs",
     "recall_curve",
     "registration_recall",
+    "bootstrap_ci",
+    "RIGID_TOL",
+    "pose_defects",
 ]
+
+RIGID_TOL = 1e-6
+"""Largest ``|R^T R - I|`` entry and ``|det R - 1|`` of an accepted rotation (float64 poses
+from any solver are far inside it; a scaled, sheared or reflected matrix is far outside)."""
+
+
+def pose_defects(T: np.ndarray, tol: float = RIGID_TOL) -> np.ndarray:
+    """Why each estimate is not a rigid transform: (P,) str, ``""`` for a rigid one.
+
+    A pose is rigid if all 16 entries are finite, the bottom row is exactly ``[0, 0, 0, 1]``,
+    ``max |R^T R - I| <= tol`` and ``|det R - 1| <= tol``. Reasons, first failing first:
+    ``"not finite"``, ``"bottom row not [0, 0, 0, 1]"``, ``"rotation not orthonormal"``,
+    ``"reflection (det R = -1)"``.
+    """
+    T = np.asarray(T, dtype=np.float64).reshape(-1, 4, 4)
+    out = np.full(len(T), "", dtype=object)
+    finite = np.isfinite(T).all(axis=(1, 2))
+    out[~finite] = "not finite"
+    Tf = np.where(finite[:, None, None], T, np.eye(4))
+    bottom = (Tf[:, 3] == np.array([0.0, 0.0, 0.0, 1.0])).all(axis=1)
+    out[finite & ~bottom] = "bottom row not [0, 0, 0, 1]"
+    R = Tf[:, :3, :3]
+    with np.errstate(over="ignore", invalid="ignore"):
+        ortho = np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2)) <= tol
+        det = np.linalg.det(R)
+    ok_so_far = finite & bottom
+    out[ok_so_far & ~ortho] = "rotation not orthonormal"
+    out[ok_so_far & ortho & (np.abs(det - 1.0) > tol)] = "reflection (det R = -1)"
+    return out
+
 
 PAPER_THRESHOLDS = (5.0, 10.0)
 """(max RTE m, max RRE deg) of the paper text: mean +- std over pairs below both."""
@@ -183,15 +216,18 @@ def bootstrap_ci(hits: np.ndarray, level: float = 0.95, n_boot: int = 10000, see
 
     ``n_boot`` resamples of the P pairs with replacement (a generator seeded by ``seed``, so
     the interval is a pure function of ``hits``); the interval is the ``(1 - level) / 2`` and
-    ``(1 + level) / 2`` quantiles of the resampled rates. For 160 pairs at a 74 % rate it is
-    about +-7 points wide; two rows whose intervals overlap widely differ by sampling noise.
+    ``(1 + level) / 2`` quantiles of the resampled rates. For 0/1 hits the rate of a resample
+    is ``Binomial(P, k / P) / P`` (k hits), drawn directly in O(n_boot) memory. For 160 pairs
+    at a 74 % rate it is about +-7 points wide; two rows whose intervals overlap widely differ
+    by sampling noise.
     Returns ``(nan, nan)`` for no pairs.
     """
     hits = np.asarray(hits, dtype=np.float64).reshape(-1)
     if hits.size == 0:
         return float("nan"), float("nan")
-    idx = np.random.default_rng(seed).integers(0, hits.size, (n_boot, hits.size))
-    rates = hits[idx].mean(axis=1)
+    if not np.isin(hits, (0.0, 1.0)).all():
+        raise ValueError("bootstrap_ci takes 0/1 hits")
+    rates = np.random.default_rng(seed).binomial(hits.size, hits.mean(), n_boot) / hits.size
     lo, hi = np.quantile(rates, [(1 - level) / 2, (1 + level) / 2])
     return float(lo), float(hi)
 

@@ -59,6 +59,7 @@ class Caster:
                       e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2],
                       e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]], axis=1)
         length = exact.norm(n, keepdims=True)
+        self.area_ok = length[:, 0] > 0
         self.normals = n / np.where(length > 0, length, 1.0)
         self.offsets = _dot3(self.normals, v0)
 
@@ -72,6 +73,8 @@ class Caster:
         prim_u = self.raycaster.cast_rays(o3d.core.Tensor(rays))["primitive_ids"].numpy()
         prim = np.where(prim_u == INVALID, -1, prim_u.astype(np.int64))
         hit = prim >= 0
+        hit[hit] = self.area_ok[prim[hit]]  # a zero-area triangle has no plane: a miss
+        prim[~hit] = -1
         o, d = rays[hit, :3].astype(np.float64), rays[hit, 3:].astype(np.float64)
         n = self.normals[prim[hit]]
         nd = _dot3(n, d)
@@ -321,7 +324,7 @@ def _block(b: MeshBuilder, rng, x0, y0, x1, y1, layout: Layout):
     b.box([(x0 + x1) / 2, (y0 + y1) / 2, KERB_HEIGHT / 2], [x1 - x0, y1 - y0, KERB_HEIGHT],
           0.0, blk, tx.KERB, tx.BLOCK_TOP)
     for start, along, inward, length in _edge_frames(x0, y0, x1, y1):
-        depth_max = 0.5 * (np.abs(inward) @ [x1 - x0, y1 - y0]) - sw - 1.0
+        depth_max = 0.5 * (abs(inward[0]) * (x1 - x0) + abs(inward[1]) * (y1 - y0)) - sw - 1.0
         s = rng.uniform(0, 6) + (sw + 2.0)
         while s < length - sw - 4.0:
             width = min(rng.uniform(8, 26), length - sw - 2.0 - s)

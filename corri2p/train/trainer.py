@@ -29,12 +29,13 @@ from tqdm import tqdm
 
 from ..conf import conf_hash, conf_to_dict, save_conf
 from ..errors import Corri2pError
+from ..filehash import record_checksum
 from ..geometry import pair_seed
 from ..losses import corri2p_loss
 from ..models import build_model
 from ..settings import outputs_dir
 from .augment import color_jitter
-from .checkpoint import atomic_save, rng_state, set_rng_state, state_digest
+from .checkpoint import atomic_save, load_checkpoint, rng_state, set_rng_state, state_digest
 from .dist import cleanup_distributed, pick_device, setup_distributed
 from .validate import validate
 
@@ -112,7 +113,7 @@ def load_trained(run_dir: str | Path, map_location: str = "cpu") -> torch.nn.Mod
         path = run_dir / "checkpoint.pt"
     if not path.is_file():
         raise Corri2pError(f"{run_dir}: no model.pt or checkpoint.pt")
-    ckpt = torch.load(path, map_location=map_location, weights_only=False)
+    ckpt = load_checkpoint(path, map_location)
     model = build_model(OmegaConf.create(ckpt["model_conf"]))
     model.load_state_dict(ckpt["model"])
     return model.eval()
@@ -145,7 +146,7 @@ def _train(conf: DictConfig, device: torch.device, info) -> Path:
         if not conf.resume:
             raise Corri2pError(f"{run_dir} already holds a run; pass --resume to continue it or "
                                "--out to start another")
-        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        ckpt = load_checkpoint(ckpt_path)
         if ckpt["identity"] != ident:
             raise Corri2pError(f"{run_dir}: the checkpoint was trained with another config "
                                f"(hash {ckpt['identity']} != {ident}); use another --out")
@@ -264,6 +265,7 @@ def _train(conf: DictConfig, device: torch.device, info) -> Path:
         if info.main:
             atomic_save({"model": model.state_dict(), "model_conf": conf_to_dict(conf.model),
                          "history": history, "identity": ident}, run_dir / "model.pt")
+            record_checksum(run_dir / "model.pt")
     digest = {"rank": info.rank, "params": state_digest(model, params_only=True),
               "state": state_digest(model)}
     if info.distributed:

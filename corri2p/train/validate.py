@@ -104,8 +104,9 @@ def validate(model: torch.nn.Module, loader: Any, device: torch.device, threshol
             res[f"{name}_{k}"] = v
     if solver is not None and T_est:
         err = pose_errors(np.stack(T_est), np.stack(T_gt))
-        for k, v in summarize_successful(err).items():
-            res[f"paper_{k}"] = float(v)
-        for k, v in summarize_all_pairs(err).items():
-            res[f"all_{k}"] = float(v)
+        for prefix, summary in (("paper", summarize_successful(err)),
+                                ("all", summarize_all_pairs(err))):
+            for k, v in summary.items():  # the scalars (not the confidence intervals)
+                if not isinstance(v, list):
+                    res[f"{prefix}_{k}"] = float(v)
     return res

@@ -1,0 +1,45 @@
+"""File checksums: sha256 of a file, and a ``<file>.sha256`` record written beside a cached
+result when it is made, so that a later run reuses the result only if it is still the same
+bytes (a truncated, edited or replaced file is detected)."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+__all__ = ["sha256_file", "record_checksum", "checksum_matches"]
+
+
+def sha256_file(path: str | Path, chunk: int = 1 << 22) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while block := fh.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _record(path: Path) -> Path:
+    return path.with_name(path.name + ".sha256")
+
+
+def record_checksum(path: str | Path) -> Path:
+    """Write ``<path>.sha256`` (atomically) holding the file's sha256."""
+    path = Path(path)
+    rec = _record(path)
+    tmp = rec.with_name(rec.name + f".tmp{os.getpid()}")
+    tmp.write_text(sha256_file(path) + "\n")
+    os.replace(tmp, rec)
+    return rec
+
+
+def checksum_matches(path: str | Path) -> bool | None:
+    """True if ``path`` exists and matches its ``.sha256`` record, False if it exists and does
+    not (or is missing), None when no record was written."""
+    path = Path(path)
+    rec = _record(path)
+    if not rec.is_file():
+        return None
+    if not path.is_file():
+        return False
+    return rec.read_text().strip() == sha256_file(path)
