@@ -99,8 +99,10 @@ def prepare_dataset(conf: BenchConf) -> Path:
     name = f"{preset_name(load_preset(preset))}-s{conf.seed}"
     out = prepared_dir(f"{conf.dataset}-{name}")
     prep = nuscenes.prepare if "nuscenes" in conf.dataset else kitti.prepare
+    # the folder is the harness's own cache, named by preset and seed: when its fingerprint
+    # (raw data, preset, tasks, format) or its files no longer match, it is prepared again
     prep(raw, out, preset=preset, seed=conf.seed, workers=conf.workers, allow_skips=True,
-         retry_skips=True, dataset_name=conf.dataset)
+         retry_skips=True, overwrite=True, dataset_name=conf.dataset)
     return out
 
 

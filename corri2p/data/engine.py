@@ -306,7 +306,10 @@ def _check_output_folder(out: Path, fingerprint: str, overwrite: bool, verify: s
         return False
     if existing is None or existing == fingerprint:
         return False
-    if not overwrite:
+    if overwrite:
+        print(f"{out}: holds prepared data of other parameters or inputs; replacing it",
+              file=sys.stderr)
+    else:
         raise Corri2pError(
             f"{out}: holds prepared data of different parameters or inputs; "
             "pass --overwrite to replace it, or choose another --out"
