@@ -54,3 +54,13 @@ def synth_nuscenes_root(_synth_nuscenes):
 @pytest.fixture(scope="session")
 def synth_nuscenes_ids(_synth_nuscenes):
     return _synth_nuscenes[1]
+
+
+@pytest.fixture()
+def test_file(tmp_path):
+    """Six hand-made test pairs (factories.make_pair) in ``tmp_path/test.h5``."""
+    from factories import ATTRS, make_pair
+
+    from corri2p.data.pairs import write_pairs
+
+    return write_pairs(tmp_path / "test.h5", [make_pair(i) for i in range(6)], ATTRS)

@@ -38,3 +38,11 @@ def make_pair(i: int) -> dict:
         "source": {"frame": i},
         "_X_cam": X_cam,
     }
+
+
+def ground_truth(test_file) -> tuple[list[str], np.ndarray]:
+    """Pair ids and ground-truth ``T_cam_pc`` of a pair file."""
+    from corri2p.data.pairs import PairFile
+
+    with PairFile(test_file) as f:
+        return f.pair_ids, f.field("T_cam_pc")[:]

@@ -7,9 +7,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from factories import ATTRS, N, make_pair
+from factories import N
+from factories import ground_truth as _gt
 
-from corri2p.data.pairs import PairFile, write_pairs
+from corri2p.data.pairs import PairFile
 from corri2p.errors import InputError
 from corri2p.eval.predictions import read_predictions, write_predictions
 from corri2p.eval.score import score_file
@@ -22,16 +23,6 @@ from corri2p.geometry import (
 )
 
 REPO = Path(__file__).resolve().parent.parent
-
-
-@pytest.fixture()
-def test_file(tmp_path):
-    return write_pairs(tmp_path / "test.h5", [make_pair(i) for i in range(6)], ATTRS)
-
-
-def _gt(test_file):
-    with PairFile(test_file) as f:
-        return f.pair_ids, f.field("T_cam_pc")[:]
 
 
 def test_perfect_predictions(test_file, tmp_path):

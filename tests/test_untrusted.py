@@ -15,12 +15,12 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from factories import ATTRS, make_pair
+from factories import ground_truth as _gt
 
 from corri2p import jsonio
 from corri2p.data import kitti
 from corri2p.data.engine import Task, _safe_id, run_prep
-from corri2p.data.pairs import PairFile, write_pairs
+from corri2p.data.pairs import PairFile
 from corri2p.errors import Corri2pError, InputError
 from corri2p.eval.predictions import read_predictions, write_predictions
 from corri2p.eval.score import score_file
@@ -224,16 +224,6 @@ def test_nuscenes_files_outside_the_root_are_refused(synth_nuscenes_root, tmp_pa
 
 
 # --- scoring: non-rigid poses, lying grid strides, malformed fields ---------------------------
-
-@pytest.fixture()
-def test_file(tmp_path):
-    return write_pairs(tmp_path / "test.h5", [make_pair(i) for i in range(6)], ATTRS)
-
-
-def _gt(test_file):
-    with PairFile(test_file) as f:
-        return f.pair_ids, f.field("T_cam_pc")[:]
-
 
 def _malformed(T):
     R = T[:3, :3]

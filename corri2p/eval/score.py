@@ -46,6 +46,7 @@ def _nearest(grid: np.ndarray, value: float) -> int:
     return int(np.argmin(np.abs(grid - value)))
 
 
+@np.errstate(over="ignore", invalid="ignore")  # wild estimates give inf errors, not warnings
 def score_predictions(pred: Predictions, test_file: str | Path) -> Scores:
     """Score ``pred`` against ``test_file``; see the module docstring."""
     test_file = Path(test_file)
