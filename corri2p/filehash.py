@@ -23,10 +23,12 @@ def _record(path: Path) -> Path:
     return path.with_name(path.name + ".sha256")
 
 
-def record_checksum(path: str | Path) -> Path:
-    """Write ``<path>.sha256`` (atomically) holding the file's sha256."""
+def record_checksum(path: str | Path, for_path: str | Path | None = None) -> Path:
+    """Write ``<for_path>.sha256`` (atomically) holding the sha256 of ``path``; ``for_path``
+    (default ``path``) is the name the file will have, so that a file can be recorded before
+    it is renamed into place."""
     path = Path(path)
-    rec = _record(path)
+    rec = _record(Path(for_path) if for_path is not None else path)
     tmp = rec.with_name(rec.name + f".tmp{os.getpid()}")
     tmp.write_text(sha256_file(path) + "\n")
     os.replace(tmp, rec)

@@ -179,8 +179,8 @@ def test_damaged_caches_are_made_again(first_run, tiny_data, capsys):
     before = _mtimes(root)
     run_benchmark(_conf(tiny_data, tmp))
     err = capsys.readouterr().err
-    assert "does not match its checksum record (damaged or replaced); training it again" in err
-    assert "predictions.h5: does not match its checksum record; predicting again" in err
+    assert "(damaged or replaced); training it again" in err
+    assert "predictions.h5: has no checksum record or does not match it; predicting again" in err
     after = _mtimes(root)
     changed = {k.split("/")[1].split("-")[0] for k in after if after[k] != before.get(k)}
     assert changed == {"corri2p", "grid_cls_epnp"}  # the network, its method, the damaged file

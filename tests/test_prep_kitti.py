@@ -208,7 +208,7 @@ def _corrupt_copy(src: Path, dst: Path) -> dict[str, str]:
     bad[str(f)] = "empty scan"
     f = seq / "image_2" / f"{frames[2]}.png"
     f.write_bytes(b"\x89PNG not really")
-    bad[str(f)] = "cannot decode image"
+    bad[str(f)] = "cannot read or decode image"
     f = seq / "velodyne" / f"{frames[3]}.bin"
     scan = np.fromfile(f, np.float32).reshape(-1, 4)
     scan[5, 1] = np.nan

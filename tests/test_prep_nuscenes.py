@@ -123,7 +123,7 @@ def test_corrupt_sweep_and_image_are_reported(synth_nuscenes_root, prepared, tmp
     manifest = json.loads((out / "manifest.json").read_text())
     reasons = {s["file"]: s["reason"] for s in manifest["skipped"]}
     assert "corrupt LiDAR sweep" in reasons[str(sweep)]
-    assert "cannot decode image" in reasons[str(image)]
+    assert "cannot read or decode image" in reasons[str(image)]
     assert f"{sweep}: corrupt LiDAR sweep" in proc.stderr
     good = json.loads((prepared / "manifest.json").read_text())["counts"]
     assert 0 < manifest["counts"]["train"] < good["train"]

@@ -81,6 +81,9 @@ def test_a_skipped_frame_is_retried_once_fixed(synth_kitti_root, tmp_path):
     out = tmp_path / "out"
     r = kitti.prepare(raw, out, preset=PRESET, workers=0, overrides=FAST, allow_skips=True)
     assert len(r.skipped) == 1 and "truncated" in r.skipped[0]["reason"]
+    same = kitti.prepare(raw, out, preset=PRESET, workers=0, overrides=FAST, allow_skips=True,
+                         retry_skips=True)
+    assert same.processed == 0 and len(same.skipped) == 1  # the bad input is unchanged
     scan.write_bytes(good)
     again = kitti.prepare(raw, out, preset=PRESET, workers=0, overrides=FAST, allow_skips=True)
     assert len(again.skipped) == 1  # plain reuse keeps the finished folder
@@ -109,12 +112,16 @@ def test_a_damaged_prepared_folder_is_detected(damage, prepared, synth_kitti_roo
     assert json.loads((out / "manifest.json").read_text())["checksums"] == sums
 
 
-def test_full_verification_sees_an_edit_in_the_middle(prepared, synth_kitti_root, tmp_path):
-    out = _copy(prepared, tmp_path)
+def test_full_verification_sees_an_edit_in_the_middle(prepared, synth_kitti_root, tmp_path,
+                                                       monkeypatch):
+    from corri2p.data import engine
+
+    monkeypatch.setattr(engine, "QUICK_BYTES", 4096)  # the quick hash reads 2 x 4 KiB here
+    out = tmp_path / "small-quick"
+    kitti.prepare(synth_kitti_root, out, preset=PRESET, workers=0, overrides=FAST)
     target = out / "train.h5"
     data = bytearray(target.read_bytes())
-    if len(data) < 3 << 20:
-        pytest.skip("train.h5 fits in the quick hash's two MiB")
+    assert len(data) > 4 * 4096
     data[len(data) // 2] ^= 0xFF
     target.write_bytes(bytes(data))
     _reuse(synth_kitti_root, out)  # the quick check does not read the middle
@@ -127,6 +134,28 @@ def test_other_sequences_are_other_work(prepared, synth_kitti_root, tmp_path):
     with pytest.raises(Corri2pError, match="different parameters"):
         kitti.prepare(synth_kitti_root, out, preset=PRESET, workers=0, overrides=FAST,
                       sequences=["09"])
+
+
+def test_a_folder_of_an_older_fingerprint_says_so(prepared, synth_kitti_root, tmp_path):
+    out = _copy(prepared, tmp_path)
+    manifest = json.loads((out / "manifest.json").read_text())
+    del manifest["tasks_digest"]
+    manifest["fingerprint"] = "an older scheme's"
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(Corri2pError, match="prepared by an older corri2p"):
+        _reuse(synth_kitti_root, out)
+
+
+def test_an_edited_staging_array_is_redone(synth_kitti_root, tmp_path, capsys):
+    out = tmp_path / "out"
+    kitti.prepare(synth_kitti_root, out, preset=PRESET, workers=0, overrides=FAST,
+                  num_shards=2, shard_index=0)
+    staged = sorted((out / ".staging").glob("*.npz"))[0]
+    data = bytearray(staged.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # the zip directory is intact: only reading the array fails
+    staged.write_bytes(bytes(data))
+    merged = kitti.prepare(synth_kitti_root, out, preset=PRESET, workers=0, overrides=FAST)
+    assert merged.finished and "does not read back" in capsys.readouterr().err
 
 
 def test_a_corrupt_staging_file_is_redone(synth_kitti_root, tmp_path, capsys):
@@ -173,6 +202,13 @@ def test_cli_errors_are_one_line(synth_kitti_root, tmp_path):
     assert proc.stderr.strip().splitlines() == [f"error: {f}: --out is a file, not a folder"]
 
 
+def _read(path: str) -> bytes:
+    try:
+        return Path(path).read_bytes()
+    except OSError:  # the process is gone
+        return b""
+
+
 def _children(pid: int) -> list[int]:
     kids = []
     for d in Path("/proc").iterdir():
@@ -195,18 +231,17 @@ def test_killing_the_prep_leaves_no_worker(synth_kitti_root, tmp_path):
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
     workers: list[int] = []
-    while time.time() < deadline and not (len(workers) == 2 and any(out.glob(".staging/*.npz"))):
-        workers = [p for p in _children(proc.pid)
-                   if b"spawn_main" in Path(f"/proc/{p}/cmdline").read_bytes()]
-        time.sleep(0.1)
+    while time.time() < deadline and len(workers) < 2:
+        workers = [p for p in _children(proc.pid) if b"spawn_main" in _read(f"/proc/{p}/cmdline")]
+        time.sleep(0.05)
     assert len(workers) == 2, "the prep started no workers"
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     deadline = time.time() + 30
     while time.time() < deadline and any(Path(f"/proc/{p}").exists() for p in workers):
         time.sleep(0.2)
-    alive = [p for p in workers if Path(f"/proc/{p}").exists()
-             and "Z" not in (Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()[0])]
+    alive = [p for p in workers if b"Z" not in _read(f"/proc/{p}/stat").rsplit(b")", 1)[-1][:3]
+             and Path(f"/proc/{p}").exists()]
     assert not alive, f"workers {alive} outlived their killed parent"
 
 
@@ -394,3 +429,25 @@ def test_checkpoints_round_trip_weights_only(tmp_path):
     set_rng_state(load_checkpoint(tmp_path / "c.pt")["rng"][0])
     b = (np.random.random(3), random.random())
     assert np.array_equal(a[0], b[0]) and a[1] == b[1]
+
+
+def test_honest_variants_are_accepted(test_file, tmp_path):
+    """What honest outside files do: zero matrices for "no estimate", float 0/1 flags and
+    counts, a fixed-size (M, N) pc_overlap array."""
+    ids, T = _gt(test_file)
+    path = write_predictions(tmp_path / "zeros.h5", [{"pair_id": i, "T_est": np.zeros((4, 4))}
+                                                     for i in ids], {})
+    s = score_file(path, test_file)
+    assert s.summary["paper"]["success_rate"] == 0 and s.summary["malformed_poses"] == {}
+    path = write_predictions(tmp_path / "p.h5", [{"pair_id": i, "T_est": t}
+                                                 for i, t in zip(ids, T)], {})
+    with PairFile(test_file) as f:
+        n = f.field("points").shape[1]
+    with h5py.File(path, "a") as h:
+        h.create_dataset("valid", data=np.ones(6, np.float32))
+        h.create_dataset("num_corr", data=np.full(6, 7.0))
+        h.create_dataset("pc_overlap", data=np.ones((6, n), np.uint8))
+    pred = read_predictions(path)
+    assert pred.valid.all() and pred.extra["num_corr"].dtype.kind == "i"
+    s = score_file(path, test_file)
+    assert s.summary["paper"]["success_rate"] == 1.0 and "overlap_pc" in s.summary

@@ -82,7 +82,11 @@ def prepare_dataset(conf: BenchConf) -> Path:
         if (data / "manifest.json").is_file():  # made by our prep: its files must match
             from ..data.engine import verify_outputs
 
-            verify_outputs(data, json.loads((data / "manifest.json").read_text()))
+            try:
+                verify_outputs(data, json.loads((data / "manifest.json").read_text()))
+            except Corri2pError as e:
+                raise Corri2pError(f"{e} (with prep/kitti.py or prep/nuscenes.py; --data "
+                                   "folders are never replaced by the harness)") from None
         return data
     from ..data import kitti, nuscenes
     from ..data.presets import load_preset, preset_name
@@ -131,8 +135,8 @@ def _reusable_model(run_dir: Path) -> bool:
         if ok:
             record_checksum(model)
     if not ok:
-        print(f"{model}: does not match its checksum record (damaged or replaced); "
-              "training it again", file=sys.stderr)
+        print(f"{model}: does not match its checksum record, or is no safe checkpoint "
+              "(damaged or replaced); training it again", file=sys.stderr)
         shutil.rmtree(run_dir)
     return ok
 
@@ -158,7 +162,8 @@ def _reusable_predictions(path: Path) -> bool:
         return False
     if checksum_matches(path):
         return True
-    print(f"{path}: does not match its checksum record; predicting again", file=sys.stderr)
+    print(f"{path}: has no checksum record or does not match it; predicting again",
+          file=sys.stderr)
     return False
 
 

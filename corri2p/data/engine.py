@@ -129,8 +129,19 @@ def _stage_result(staging: Path, task: Task, pairs: list[dict[str, Any]]) -> Non
                         lambda fh: np.savez(fh, **arrays))
 
 
+def _file_stat(path: str) -> list[int] | None:
+    """``[size, mtime_ns]`` of a file, None if absent: what tells a fixed input from the same
+    bad one (``retry_skips``)."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return [st.st_size, st.st_mtime_ns]
+
+
 def _stage_skip(staging: Path, task: Task, path: str, reason: str) -> None:
-    text = json.dumps({"task": task.task_id, "file": path, "reason": reason}).encode()
+    text = json.dumps({"task": task.task_id, "file": path, "reason": reason,
+                       "stat": _file_stat(path)}).encode()
     _atomic_write_bytes(staging / f"{_safe_id(task.task_id)}.skip.json", lambda fh: fh.write(text))
 
 
@@ -197,17 +208,17 @@ def _is_staged(staging: Path, task: Task) -> bool:
 
 
 def _drop_unreadable_staging(staging: Path) -> list[Path]:
-    """Remove staged results that do not read back (a torn or edited file): their frames are
-    redone. Returns the removed files."""
+    """Remove staged results that do not open (a torn file: its zip directory or JSON is
+    cut): their frames are redone. Cheap (no data is read); a staged array that opens but does
+    not read back is caught when the files are assembled. Returns the removed files."""
     import zipfile
 
     bad = []
     for f in sorted(staging.iterdir()):
         try:
             if f.name.endswith(".npz"):
-                with zipfile.ZipFile(f) as z:
-                    if z.testzip() is not None:
-                        raise ValueError("CRC mismatch")
+                with zipfile.ZipFile(f):
+                    pass
             elif f.name.endswith(".json") and f.name != "params.json":
                 json.loads(f.read_text())
         except (OSError, ValueError, zipfile.BadZipFile):
@@ -267,12 +278,26 @@ def verify_outputs(out: Path, manifest: Mapping[str, Any], full: bool = False) -
                                "again")
 
 
+def _older_scheme(manifest: Path, params: Mapping[str, Any]) -> bool:
+    """The folder was prepared with these parameters by a corri2p whose fingerprint did not
+    cover the task list and format version yet (its manifest has no ``tasks_digest``)."""
+    try:
+        old = json.loads(manifest.read_text())
+    except json.JSONDecodeError:
+        return False
+    return "tasks_digest" not in old and old.get("params") == json.loads(
+        json.dumps(params, default=str))
+
+
 def _check_output_folder(out: Path, fingerprint: str, overwrite: bool, verify: str = "quick",
-                         retry_skips: bool = False) -> bool:
+                         retry_skips: bool = False, params: Mapping[str, Any] | None = None
+                         ) -> bool:
     """Return True if ``out`` already holds the finished, verified result of exactly this work
     (with ``retry_skips``, also one that skipped no frame)."""
     if out.exists() and not out.is_dir():
         raise Corri2pError(f"{out}: --out is a file, not a folder")
+    if out.exists() and not os.access(out, os.W_OK | os.X_OK):
+        raise Corri2pError(f"{out}: cannot write the output folder (permission denied)")
     manifest = out / "manifest.json"
     staging_params = out / STAGING / "params.json"
     existing = None
@@ -290,6 +315,7 @@ def _check_output_folder(out: Path, fingerprint: str, overwrite: bool, verify: s
         existing = "unknown"
     if existing == fingerprint and manifest.exists():
         done = json.loads(manifest.read_text())
+        changed = [s for s in done.get("skipped", []) if _file_stat(s["file"]) != s.get("stat")]
         try:
             verify_outputs(out, done, full=verify == "full")
         except Corri2pError:
@@ -298,19 +324,22 @@ def _check_output_folder(out: Path, fingerprint: str, overwrite: bool, verify: s
             print(f"{out}: the prepared files do not match their manifest; preparing again",
                   file=sys.stderr)
         else:
-            if not (retry_skips and done.get("skipped")):
+            if not (retry_skips and changed):
                 return True
-            print(f"{out}: {len(done['skipped'])} frame(s) were skipped last time; preparing "
-                  "again to retry them", file=sys.stderr)
+            print(f"{out}: the input of {len(changed)} skipped frame(s) changed "
+                  f"({changed[0]['file']}); preparing again to retry them", file=sys.stderr)
         _clear_outputs(out)
         return False
     if existing is None or existing == fingerprint:
         return False
+    older = existing != "unreadable" and manifest.exists() and _older_scheme(manifest, params)
     if overwrite:
         print(f"{out}: holds prepared data of other parameters or inputs; replacing it",
               file=sys.stderr)
     else:
         raise Corri2pError(
+            f"{out}: prepared by an older corri2p (its fingerprint or pair format changed); "
+            "pass --overwrite to prepare it again" if older else
             f"{out}: holds prepared data of different parameters or inputs; "
             "pass --overwrite to replace it, or choose another --out"
         )
@@ -362,8 +391,30 @@ def _execute(
     return results
 
 
+def _load_staged(f: Path, task: Task, redo: Callable[[Task], None]) -> Any:
+    """The staged arrays of a task (read in full); a file that does not read back (edited) is
+    removed and its frame redone here."""
+    import zipfile
+
+    for attempt in range(2):
+        try:
+            with np.load(f) as z:
+                return {name: z[name] for name in z.files}
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError):
+            if attempt:
+                raise
+            print(f"{f}: a staged result that does not read back; its frame is redone",
+                  file=sys.stderr)
+            f.unlink(missing_ok=True)
+            redo(task)
+            if not f.exists():  # the redone frame was skipped or filtered this time
+                return {"pair_id": []}
+    raise AssertionError("unreachable")
+
+
 def _assemble(out: Path, staging: Path, tasks: Sequence[Task], attrs: Mapping[str, Any],
-              crop_hw: Mapping[str, Sequence[int]], compression: str | None) -> dict[str, int]:
+              crop_hw: Mapping[str, Sequence[int]], compression: str | None,
+              redo: Callable[[Task], None]) -> dict[str, int]:
     counts: dict[str, int] = {}
     for split in sorted({t.split for t in tasks}):
         writer: PairWriter | None = None
@@ -374,20 +425,20 @@ def _assemble(out: Path, staging: Path, tasks: Sequence[Task], attrs: Mapping[st
             f = staging / f"{_safe_id(task.task_id)}.npz"
             if not f.exists():
                 continue
-            with np.load(f) as z:
-                if len(z["pair_id"]) == 0:
-                    continue
-                if writer is None:
-                    writer = PairWriter(
-                        out / f"{split}.h5", z["image"].shape[1:3], z["points"].shape[1],
-                        {**attrs, "split": split, "crop_hw": list(crop_hw[split])},
-                        compression,
-                    )
-                for i in range(len(z["pair_id"])):
-                    writer.append({name: z[name][i] for name in ARRAY_FIELDS}
-                                  | {"pair_id": str(z["pair_id"][i]),
-                                     "source": str(z["source"][i])})
-                    n += 1
+            z = _load_staged(f, task, redo)
+            if len(z["pair_id"]) == 0:
+                continue
+            if writer is None:
+                writer = PairWriter(
+                    out / f"{split}.h5", z["image"].shape[1:3], z["points"].shape[1],
+                    {**attrs, "split": split, "crop_hw": list(crop_hw[split])},
+                    compression,
+                )
+            for i in range(len(z["pair_id"])):
+                writer.append({name: z[name][i] for name in ARRAY_FIELDS}
+                              | {"pair_id": str(z["pair_id"][i]),
+                                 "source": str(z["source"][i])})
+                n += 1
         if writer is not None:
             writer.close()
         counts[split] = n
@@ -463,13 +514,13 @@ def run_prep(
         raise Corri2pError("duplicate task ids")
     # what shapes the output: the parameters, every task (so another sequence list is other
     # work) and the pair format
-    fingerprint = params_fingerprint({
-        "params": params, "format_version": FORMAT_VERSION,
-        "tasks": hashlib.sha256(json.dumps([[t.task_id, t.split] for t in tasks]).encode()
-                                ).hexdigest()})
+    tasks_digest = hashlib.sha256(json.dumps([[t.task_id, t.split] for t in tasks]).encode()
+                                  ).hexdigest()
+    fingerprint = params_fingerprint({"params": params, "format_version": FORMAT_VERSION,
+                                      "tasks": tasks_digest})
     if verify not in ("quick", "full"):
         raise Corri2pError(f"verify must be 'quick' or 'full', not {verify!r}")
-    if _check_output_folder(out, fingerprint, overwrite, verify, retry_skips):
+    if _check_output_folder(out, fingerprint, overwrite, verify, retry_skips, params):
         manifest = json.loads((out / "manifest.json").read_text())
         print(f"{out}: already prepared with these parameters "
               f"({manifest['counts']}); nothing to do", file=sys.stderr)
@@ -486,10 +537,12 @@ def run_prep(
         probe.unlink()
     except OSError as e:
         raise Corri2pError(f"{out}: cannot write the output folder ({e.strerror})") from None
-    (staging / "params.json").write_text(json.dumps({"fingerprint": fingerprint,
-                                                     "params": params}, default=str))
-    for stale in staging.glob("*.tmp*"):
-        stale.unlink(missing_ok=True)
+    params_text = json.dumps({"fingerprint": fingerprint, "params": params}, default=str)
+    _atomic_write_bytes(staging / "params.json", lambda fh: fh.write(params_text.encode()))
+    for stale in staging.glob("*.tmp*"):  # temp files of dead processes (not another shard's)
+        pid = stale.name.rsplit(".tmp", 1)[1]
+        if not (pid.isdigit() and Path(f"/proc/{pid}").exists()):
+            stale.unlink(missing_ok=True)
     for bad in _drop_unreadable_staging(staging):
         print(f"{bad}: a staged result that does not read back; its frame is redone",
               file=sys.stderr)
@@ -519,7 +572,8 @@ def run_prep(
         reason = json.loads(f.read_text())["reason"]
         filtered[reason] = filtered.get(reason, 0) + 1
     t_assemble = time.perf_counter()
-    counts = _assemble(out, staging, tasks, attrs, crop_hw, compression)
+    counts = _assemble(out, staging, tasks, attrs, crop_hw, compression,
+                       redo=lambda task: _run_one(process, task, params, str(staging)))
     poses = _write_test_poses(out)
     timings["assemble"] = time.perf_counter() - t_assemble
     outputs = [out / f"{s}.h5" for s in counts if (out / f"{s}.h5").exists()]
@@ -529,6 +583,8 @@ def run_prep(
         "tool_version": f"corri2p {__version__}",
         "fingerprint": fingerprint,
         "params": params,
+        "format_version": FORMAT_VERSION,
+        "tasks_digest": tasks_digest,
         "inputs": inputs,
         "counts": counts,
         "num_frames": len(tasks),

@@ -21,9 +21,9 @@ def read_image(path: str | Path) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise InputError(path, "missing image")
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)  # None also when it cannot be read
     if bgr is None:
-        raise InputError(path, "cannot decode image")
+        raise InputError(path, "cannot read or decode image")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 

@@ -55,7 +55,11 @@ def read_calib(path: str | Path) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise InputError(path, "missing calibration file")
     calib: dict[str, np.ndarray] = {}
-    for lineno, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
+    try:
+        text = path.read_text(errors="replace")
+    except OSError as e:
+        raise InputError(path, f"cannot read ({e.strerror})") from None
+    for lineno, line in enumerate(text.splitlines(), 1):
         if not line.strip():
             continue
         key, sep, values = line.partition(":")
@@ -97,7 +101,10 @@ def read_scan(path: str | Path) -> np.ndarray:
     if size % 16:
         raise InputError(path, f"truncated scan: {size} bytes is not a multiple of 16 "
                                "(4 float32 per point)")
-    scan = np.fromfile(path, dtype=np.float32).reshape(-1, 4)
+    try:
+        scan = np.fromfile(path, dtype=np.float32).reshape(-1, 4)
+    except OSError as e:
+        raise InputError(path, f"cannot read ({e.strerror})") from None
     bad = ~np.isfinite(scan).all(axis=1)
     if bad.any():
         raise InputError(path, f"{int(bad.sum())} of {len(scan)} points are NaN or Inf")

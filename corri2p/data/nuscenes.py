@@ -190,7 +190,10 @@ def read_sweep(path: str | Path) -> np.ndarray:
     if size == 0 or size % 20:
         raise InputError(path, f"corrupt LiDAR sweep: {size} bytes is not a positive multiple of "
                                "20 (5 float32 per point)")
-    pts = LidarPointCloud.from_file(str(path)).points.T
+    try:
+        pts = LidarPointCloud.from_file(str(path)).points.T
+    except OSError as e:
+        raise InputError(path, f"cannot read ({e.strerror})") from None
     if not np.isfinite(pts).all():
         raise InputError(path, "NaN or Inf in the LiDAR sweep")
     return pts

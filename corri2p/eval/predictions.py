@@ -136,9 +136,12 @@ def _read_field(path: Path, h: h5py.File, name: str, M: int) -> Any:
         raise InputError(path, f"{name}: not a dataset")
     try:
         if name in VLEN:
-            if ds.shape != (M,):
+            if ds.ndim == 2 and len(ds) == M:  # a fixed-size (M, n) array: rows of one length
+                values = list(np.asarray(ds[()]))
+            elif ds.shape != (M,):
                 raise ValueError(f"shape {ds.shape}, expected ({M},) variable-length arrays")
-            values = [np.asarray(x) for x in ds[:]]
+            else:
+                values = [np.asarray(x) for x in ds[:]]
             kind = "iub" if name != "corr_uv" else "fiu"
             for x in values:
                 if x.ndim != 1 or (x.size and x.dtype.kind not in kind):
@@ -152,9 +155,13 @@ def _read_field(path: Path, h: h5py.File, name: str, M: int) -> Any:
             return data
         if data.shape != (M,):
             raise ValueError(f"shape {data.shape}, expected ({M},)")
-        kind = {"valid": "biu", "num_corr": "iu", "num_inliers": "iu"}.get(name, "fiu")
-        if data.dtype.kind not in kind:
+        if data.dtype.kind not in "fiub":
             raise ValueError(f"dtype {data.dtype}")
+        if name in ("valid", "num_corr", "num_inliers"):
+            if data.dtype.kind == "f":  # integral floats (0.0 / 1.0, counts) are accepted
+                if not (np.isfinite(data).all() and (data == np.round(data)).all()):
+                    raise ValueError("non-integral values")
+                data = data.astype(np.int64)
         if name in ("num_corr", "num_inliers") and (data < 0).any():
             raise ValueError("negative counts")
         if name == "valid" and not np.isin(data, (0, 1)).all():

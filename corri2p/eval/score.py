@@ -1,7 +1,8 @@
 """Pass two: score a predictions file against the frozen test pairs, from predictions only.
 
 Every test pair is scored; a test pair without a prediction (or with a NaN / invalid estimate)
-is a failure in every denominator. An estimate that is not a rigid transform
+is a failure in every denominator (so is an all-zero matrix, a common "no estimate"
+placeholder). An estimate that is not a rigid transform
 (:func:`corri2p.metrics.pose_defects`: scaled, sheared, reflected, a wrong bottom row, not
 finite) is a failure too, counted by reason in ``summary["malformed_poses"]``; a file whose
 every estimate is malformed is refused. Predictions for pair ids that are not in the test file
@@ -66,6 +67,8 @@ def score_predictions(pred: Predictions, test_file: str | Path) -> Scores:
         T_est[have] = pred.T_est[rows[have]]
         valid = np.zeros(M, bool)
         valid[have] = pred.valid[rows[have]]
+        placeholder = (T_est == 0).all(axis=(1, 2))  # an all-zero matrix: "no estimate"
+        valid &= ~placeholder
         defects = np.full(M, "", dtype=object)
         defects[valid] = metrics.pose_defects(T_est[valid])
         malformed = valid & (defects != "")

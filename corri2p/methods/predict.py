@@ -270,8 +270,8 @@ def predict(spec: MethodSpec, run_folder_or_checkpoint: str | Path | Mapping[str
     out_path.parent.mkdir(parents=True, exist_ok=True)
     tmp = out_path.with_name(out_path.name + ".partial")
     write_predictions(tmp, rows, attrs)
+    record_checksum(tmp, for_path=out_path)  # before the rename: a kill never leaves a stale one
     tmp.replace(out_path)
-    record_checksum(out_path)
     return out_path
 
 
