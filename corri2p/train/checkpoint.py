@@ -68,11 +68,18 @@ def load_checkpoint(path: str | Path, map_location: str = "cpu") -> dict[str, An
     needs anything else (a pickled object, code) is refused before any of it runs, with an
     :class:`~corri2p.errors.InputError` naming the file; so is a torn or foreign file."""
     path = Path(path)
+    import pickle
+
     try:
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as e:  # torch raises UnpicklingError, RuntimeError, EOFError, ...
+    except pickle.UnpicklingError:
+        raise InputError(path, "not a safe corri2p checkpoint: it holds objects other than "
+                               "tensors and plain values (refused unread: loading them could "
+                               "run code)") from None
+    except Exception as e:  # torch raises RuntimeError, EOFError, ... for torn files
         first = str(e).strip().splitlines()[0] if str(e).strip() else e.__class__.__name__
-        raise InputError(path, f"not a safe corri2p checkpoint ({first[:200]})") from None
+        raise InputError(path, f"not a safe corri2p checkpoint: torn or not a torch file "
+                               f"({first[:120]})") from None
     if not isinstance(ckpt, dict):
         raise InputError(path, "not a corri2p checkpoint (not a dict)")
     return ckpt
