@@ -9,13 +9,14 @@ STAMP  := $(VENV)/.installed-stamp
 SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 APT_PACKAGES := libusb-1.0-0 libgomp1
 
-.PHONY: all install system-deps test bench bench-long lint lock clean-bench help
+.PHONY: all install system-deps test test-slow bench bench-long lint lock clean-bench help
 
 all: help
 
 help:
 	@echo "make bench   install, generate synthetic data, prep, train, evaluate, write leaderboards"
-	@echo "make test    install if needed, run the test suite"
+	@echo "make test    install if needed, run the test suite (fast part)"
+	@echo "make test-slow  the slow checks: learning, harness end to end, reproducibility across processes"
 	@echo "make bench-long  Tables I and II with 8x the training (2000 steps a network, ~50 min)"
 	@echo "make lint    ruff"
 	@echo "make lock   re-resolve the dependencies into requirements.lock"
@@ -54,8 +55,13 @@ lock:
 
 install: $(STAMP)
 
+# The fast suite (every module; the long learning, end-to-end and cross-process checks are
+# marked slow and run by `make test-slow`, which .ci/run runs after it).
 test: install
-	$(PY) -m pytest
+	$(PY) -m pytest -m "not slow"
+
+test-slow: install
+	$(PY) -m pytest -m slow
 
 # The main job on the embedded synthetic data: every method on synthetic KITTI, Table I on
 # synthetic nuScenes. Each step is cached; a rerun with nothing changed takes seconds.

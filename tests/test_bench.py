@@ -12,6 +12,8 @@ from corri2p.bench.harness import BenchConf, parse_overrides, run_benchmark
 from corri2p.data import kitti
 from corri2p.errors import Corri2pError
 
+pytestmark = pytest.mark.slow  # the harness end to end: make test-slow
+
 TINY = ["epochs=1", "max_steps_per_epoch=1", "batch_size=2", "val.every_epochs=0"]
 METHODS = ["corri2p", "grid_cls_epnp"]
 

@@ -19,6 +19,8 @@ from corri2p.data import kitti
 from corri2p.eval.score import score_file
 from corri2p.train import train
 
+pytestmark = pytest.mark.slow  # make test-slow
+
 OVERFIT = ["max_steps_per_epoch=1", "batch_size=6", "lr_step_epochs=1000",
            "val.every_epochs=0", "redraw_transform=false", "jitter.enabled=false",
            "progress=false", "train_file=test.h5"]

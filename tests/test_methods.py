@@ -297,6 +297,7 @@ path = M.predict(spec, nets, sys.argv[2], sys.argv[3], max_pairs=3)
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["corri2p", "grid_cls_epnp", "deepi2p_3d"])
 def test_two_processes_give_identical_predictions(name, data, runs, tmp_path):
     """One checkpoint, evaluated twice in two fresh processes: every RANSAC, inverse-projection

@@ -61,6 +61,7 @@ def test_golden_checksums(here, golden):
                          "if the change is deliberate, run `python tests/golden.py`")
 
 
+@pytest.mark.slow
 def test_same_bytes_under_other_kernels(golden):
     env = {**os.environ, **OTHER_MACHINE, "PYTHONPATH": str(REPO)}
     proc = subprocess.run([sys.executable, str(REPO / "tests" / "golden.py"), "--print"],

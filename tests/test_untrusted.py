@@ -222,6 +222,7 @@ def _children(pid: int) -> list[int]:
     return kids
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="uses /proc and PDEATHSIG")
 def test_killing_the_prep_leaves_no_worker(synth_kitti_root, tmp_path):
     out = tmp_path / "out"
