@@ -296,8 +296,6 @@ def _check_output_folder(out: Path, fingerprint: str, overwrite: bool, verify: s
     (with ``retry_skips``, also one that skipped no frame)."""
     if out.exists() and not out.is_dir():
         raise Corri2pError(f"{out}: --out is a file, not a folder")
-    if out.exists() and not os.access(out, os.W_OK | os.X_OK):
-        raise Corri2pError(f"{out}: cannot write the output folder (permission denied)")
     manifest = out / "manifest.json"
     staging_params = out / STAGING / "params.json"
     existing = None
@@ -348,6 +346,8 @@ def _check_output_folder(out: Path, fingerprint: str, overwrite: bool, verify: s
 
 
 def _clear_outputs(out: Path) -> None:
+    if not os.access(out, os.W_OK | os.X_OK):  # a finished read-only folder is still reusable
+        raise Corri2pError(f"{out}: cannot write the output folder (permission denied)")
     for name in ("train.h5", "test.h5", "test_poses.csv", "manifest.json"):
         (out / name).unlink(missing_ok=True)
     shutil.rmtree(out / STAGING, ignore_errors=True)
