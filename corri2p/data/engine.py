@@ -278,13 +278,10 @@ def verify_outputs(out: Path, manifest: Mapping[str, Any], full: bool = False) -
                                "again")
 
 
-def _older_scheme(manifest: Path, params: Mapping[str, Any]) -> bool:
-    """The folder was prepared with these parameters by a corri2p whose fingerprint did not
-    cover the task list and format version yet (its manifest has no ``tasks_digest``)."""
-    try:
-        old = json.loads(manifest.read_text())
-    except json.JSONDecodeError:
-        return False
+def _older_scheme(old: Mapping[str, Any], params: Mapping[str, Any]) -> bool:
+    """The folder's manifest ``old`` says it was prepared with these parameters by a corri2p
+    whose fingerprint did not cover the task list and format version yet (no
+    ``tasks_digest``)."""
     return "tasks_digest" not in old and old.get("params") == json.loads(
         json.dumps(params, default=str))
 
@@ -298,10 +295,11 @@ def _check_output_folder(out: Path, fingerprint: str, overwrite: bool, verify: s
         raise Corri2pError(f"{out}: --out is a file, not a folder")
     manifest = out / "manifest.json"
     staging_params = out / STAGING / "params.json"
-    existing = None
+    existing, done = None, None  # the fingerprint found, the manifest (read once)
     if manifest.exists():
         try:
-            existing = json.loads(manifest.read_text()).get("fingerprint")
+            done = json.loads(manifest.read_text())
+            existing = done.get("fingerprint")
         except json.JSONDecodeError:
             existing = "unreadable"
     elif staging_params.exists():
@@ -311,8 +309,7 @@ def _check_output_folder(out: Path, fingerprint: str, overwrite: bool, verify: s
             existing = "unreadable"
     elif out.exists() and any(out.glob("*.h5")):
         existing = "unknown"
-    if existing == fingerprint and manifest.exists():
-        done = json.loads(manifest.read_text())
+    if existing == fingerprint and done is not None:
         changed = [s for s in done.get("skipped", []) if _file_stat(s["file"]) != s.get("stat")]
         try:
             verify_outputs(out, done, full=verify == "full")
@@ -330,7 +327,7 @@ def _check_output_folder(out: Path, fingerprint: str, overwrite: bool, verify: s
         return False
     if existing is None or existing == fingerprint:
         return False
-    older = existing != "unreadable" and manifest.exists() and _older_scheme(manifest, params)
+    older = done is not None and _older_scheme(done, params or {})
     if overwrite:
         print(f"{out}: holds prepared data of other parameters or inputs; replacing it",
               file=sys.stderr)
