@@ -18,7 +18,7 @@ help:
 	@echo "make test    install if needed, run the test suite (fast part)"
 	@echo "make test-slow  the slow checks: learning, harness end to end, reproducibility across processes"
 	@echo "make bench-long  Tables I and II with 8x the training (2000 steps a network, ~50 min)"
-	@echo "make lint    ruff"
+	@echo "make lint    ruff and the layer contract (import-linter)"
 	@echo "make lock   re-resolve the dependencies into requirements.lock"
 
 system-deps:
@@ -66,28 +66,18 @@ test-slow: install
 # The main job on the embedded synthetic data: every method on synthetic KITTI, Table I on
 # synthetic nuScenes. Each step is cached; a rerun with nothing changed takes seconds.
 bench: install
-	$(PY) benchmark/run.py --methods all --dataset synth-kitti
-	$(PY) benchmark/run.py --methods table1 --dataset synth-nuscenes
+	$(PY) benchmark/run.py --preset default
+	$(PY) benchmark/run.py --preset nuscenes
 
 # Tables I and II on synthetic KITTI with the networks they need (corri2p, corri2p_desc, deepi2p)
-# trained longer than `make bench`: LONG_EPOCHS epochs of 25 steps of 8 (default 80: 2000 steps,
-# 8x `make bench`) at a constant lr; DeepI2P halves it at 80 % of the run, as at epoch 20 of the
-# paper's 25. Registration emerges there (leaderboards/perf/curve.md). Writes
-# leaderboards/synth-kitti-<steps>steps/ (with -<methods> appended when LONG_METHODS is not
-# the default, so a partial run never rewrites a full one); 47 minutes on 2 cores at the default.
-# `make bench-long LONG_EPOCHS=160` is the 4000-step run (about 75 minutes).
-LONG_EPOCHS  ?= 80
-LONG_METHODS ?= table1 table2
-LONG_NETS    := corri2p corri2p_desc deepi2p
-LONG_STEPS   := $(shell echo $$(( $(LONG_EPOCHS) * 25 )))
-LONG_TAG     := $(if $(filter-out table1 table2,$(LONG_METHODS))$(filter-out $(LONG_METHODS),table1 table2),-$(shell echo $(LONG_METHODS) | tr ' ' '-'))
-LONG := $(foreach n,$(LONG_NETS),net.$(n).epochs=$(LONG_EPOCHS) \
-	  net.$(n).val.every_epochs=$(shell echo $$(( $(LONG_EPOCHS) / 4 )))) \
-	net.corri2p.lr_step_epochs=$(LONG_EPOCHS) net.corri2p_desc.lr_step_epochs=$(LONG_EPOCHS) \
-	net.deepi2p.lr_step_epochs=$(shell echo $$(( $(LONG_EPOCHS) * 4 / 5 )))
+# trained longer than `make bench`: a bench preset (corri2p/configs/bench/long-<steps>.yaml).
+# `long-2000` (default, 47 minutes on 2 cores) writes leaderboards/synth-kitti-2000steps/;
+# `make bench-long PRESET=long-4000` the 4000-step run (about 75 minutes).
+PRESET ?= long-2000
 bench-long: install
-	$(PY) benchmark/run.py --methods $(LONG_METHODS) --dataset synth-kitti \
-	  --leaderboards leaderboards/synth-kitti-$(LONG_STEPS)steps$(LONG_TAG) $(LONG)
+	$(PY) benchmark/run.py --preset $(PRESET)
 
+# ruff, and the layer contract of pyproject.toml (tests/test_layers.py checks it in make test)
 lint: install
 	$(VENV)/bin/ruff check corri2p prep benchmark tests
+	$(VENV)/bin/lint-imports

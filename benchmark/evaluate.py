@@ -1,10 +1,17 @@
 #!/usr/bin/env python
-"""Score a predictions file (any method, see docs/FORMAT.md) against the frozen test pairs.
+"""Score a predictions file (any method, see docs/FORMAT.md) against the frozen test pairs,
+and optionally put it on a leaderboard.
 
     python benchmark/evaluate.py --predictions FILE --data OUT [--out DIR]
+    python benchmark/evaluate.py --predictions FILE --data OUT --name "My method"
+        --submit leaderboards/<dataset> [--overwrite]
 
-Writes DIR/summary.json and DIR/per_pair.csv (DIR defaults to the predictions file's folder)
-and prints the headline numbers of both averaging schemes.
+Without --submit it writes DIR/summary.json and DIR/per_pair.csv (DIR defaults to the
+predictions file's folder) and prints the headline numbers of both averaging schemes. With
+--submit it adds (or, with --overwrite, replaces) the row "My method" in every table of that
+leaderboard its fields allow (Table I from T_est alone; overlap and matching tables when those
+fields are present), records it in submissions.json and rewrites the tables. A file made on
+another test set (its test_set attribute) is refused.
 """
 
 from __future__ import annotations
@@ -15,37 +22,59 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from corri2p.errors import InputError, cli_errors  # noqa: E402
+from corri2p.errors import Corri2pError, InputError, cli_errors  # noqa: E402
 
 
-@cli_errors
-def main(argv: list[str] | None = None) -> dict:
-    from corri2p import jsonio
-    from corri2p.eval.score import score_file
-
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--predictions", required=True, type=Path)
-    p.add_argument("--data", required=True, type=Path,
-                   help="prepared folder (holding test.h5) or a test pair file")
-    p.add_argument("--out", type=Path, help="where to write summary.json and per_pair.csv")
-    args = p.parse_args(argv)
-    test_file = args.data / "test.h5" if args.data.is_dir() else args.data
-    if not test_file.exists():
-        raise InputError(test_file, "no test pair file (run the prep step first)")
-    scores = score_file(args.predictions, test_file)
-    out = args.out or args.predictions.parent
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "summary.json").write_text(jsonio.dumps(scores.summary, indent=2))
-    scores.per_pair.to_csv(out / "per_pair.csv", index=False)
-    s, a = scores.summary["paper"], scores.summary["all_pairs"]
-    print(f"{args.predictions}: {scores.summary['n_pairs']} test pairs, "
-          f"{scores.summary['n_missing']} missing or failed")
+def _print_summary(path: Path, summary: dict) -> None:
+    s, a = summary["paper"], summary["all_pairs"]
+    print(f"{path}: {summary['n_pairs']} test pairs, {summary['n_missing']} missing or failed")
     print(f"  successful pairs (RTE<5 m, RRE<10 deg, {s['success_rate']:.1%}): "
           f"RTE {s['rte_mean']:.2f} +- {s['rte_std']:.2f} m, "
           f"RRE {s['rre_mean']:.2f} +- {s['rre_std']:.2f} deg")
     print(f"  all pairs: RTE {a['rte_mean']:.2f} +- {a['rte_std']:.2f} m, "
           f"RRE {a['rre_mean']:.2f} +- {a['rre_std']:.2f} deg, "
           f"accuracy (RTE<2 m, RRE<5 deg) {a['accuracy']:.1%}")
+
+
+@cli_errors
+def main(argv: list[str] | None = None) -> dict:
+    from corri2p import jsonio
+
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--predictions", required=True, type=Path)
+    p.add_argument("--data", required=True, type=Path,
+                   help="prepared folder (holding test.h5) or a test pair file")
+    p.add_argument("--out", type=Path, help="where to write summary.json and per_pair.csv")
+    p.add_argument("--submit", type=Path, help="a leaderboard folder to add the row to")
+    p.add_argument("--name", help="the row's name in the tables (with --submit)")
+    p.add_argument("--overwrite", action="store_true", help="replace a submission of that name")
+    args = p.parse_args(argv)
+    test_file = args.data / "test.h5" if args.data.is_dir() else args.data
+    if not test_file.exists():
+        raise InputError(test_file, "no test pair file (run the prep step first)")
+    if not args.predictions.is_file():
+        raise InputError(args.predictions, "no such predictions file")
+    if args.submit:
+        if not args.name:
+            raise Corri2pError("--submit needs --name (the row's name in the tables)")
+        from corri2p.eval.results import submit
+        from corri2p.methods import load_methods
+        from corri2p.report import write_leaderboards
+
+        entry = submit(args.submit, args.predictions, test_file, args.name, args.overwrite,
+                       reserved=tuple(load_methods()))
+        _print_summary(args.predictions, entry.scores.summary)
+        write_leaderboards(args.submit)
+        print(f"submitted {entry.name!r} to {args.submit} (tables: {', '.join(entry.groups)})")
+        return entry.scores.summary
+    from corri2p.eval.score import score_file
+
+    scores = score_file(args.predictions, test_file)
+    out = args.out or args.predictions.parent
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(jsonio.dumps(scores.summary, indent=2))
+    scores.per_pair.to_csv(out / "per_pair.csv", index=False)
+    _print_summary(args.predictions, scores.summary)
     print(f"wrote {out / 'summary.json'} and {out / 'per_pair.csv'}")
     return scores.summary
 

@@ -13,14 +13,12 @@ import importlib
 import sys
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
-sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from corri2p.errors import cli_errors  # noqa: E402
 
-COMMANDS = {"prep": "perf_prep", "solvers": "perf_solvers", "model": "perf_model",
-            "curve": "perf_curve"}
+# command -> the library module (corri2p/bench/perf_<command>.py) whose main() it runs
+COMMANDS = {name: f"corri2p.bench.perf_{name}" for name in ("prep", "solvers", "model", "curve")}
 
 
 @cli_errors

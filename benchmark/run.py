@@ -1,14 +1,19 @@
 #!/usr/bin/env python
 """The main job: prepare, train or reuse, predict, score and write the leaderboards.
 
-    python benchmark/run.py --methods all|NAMES|GROUPS [--dataset synth-kitti|synth-nuscenes|
-        kitti|nuscenes] [--data OUT] [--raw ROOT] [--profile cpu|paper] [--overwrite]
-        [--overwrite-eval] [--device cpu|cuda] [net.<network>.<key>=value ...]
-        [method.<name>.<option>=value ...]
-    python benchmark/run.py --list-methods
+    python benchmark/run.py [--preset NAME|FILE.yaml] [--methods all|NAMES|GROUPS]
+        [--dataset synth-kitti|synth-nuscenes|kitti|nuscenes] [--data OUT] [--raw ROOT]
+        [--profile cpu|paper] [--method-dir DIR ...] [--overwrite] [--overwrite-eval]
+        [key=value ...]
+    python benchmark/run.py --list-methods [--method-dir DIR ...]
 
-With only --methods all it runs on the embedded synthetic KITTI data, generating and preparing
-it first if absent. Groups: table1, table2, table3, table4, table5, fig7, ablations, all.
+Every option is a key of the bench config (corri2p.bench.harness.BenchConf): the flags are
+short forms of `methods=...`, `dataset=...`; any key can be given as key=value, e.g.
+`jobs=1`, `max_test_pairs=8`, `net.corri2p.epochs=80` (a network's training config),
+`method.corri2p.solver=pnp_default` (a method's pipeline options). Presets live in
+corri2p/configs/bench/ (default, nuscenes, long-2000, long-4000). A mistyped key fails before
+any work, naming the valid ones. Groups: table1, table2, table3, table4, table5, fig7,
+ablations, all.
 """
 
 from __future__ import annotations
@@ -21,28 +26,37 @@ sys.path[0] = str(Path(__file__).resolve().parent.parent)
 
 from corri2p.errors import Corri2pError, cli_errors  # noqa: E402
 
+# flag -> bench key (flags left out keep the config's value: one source for every default)
+FLAGS = {"methods": "methods", "dataset": "dataset", "data": "data", "raw": "raw",
+         "profile": "profile", "synth_size": "synth_size", "seed": "seed",
+         "workers": "workers", "device": "device", "jobs": "jobs",
+         "max_test_pairs": "max_test_pairs", "leaderboards": "leaderboards",
+         "outputs": "outputs"}
+
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--methods", nargs="+", default=["all"], help="names and/or groups")
+    p.add_argument("--preset", default="", help="bench preset name or YAML file")
+    p.add_argument("--methods", nargs="+", help="names and/or groups")
     p.add_argument("--list-methods", action="store_true", help="list methods and groups, exit")
-    p.add_argument("--dataset", default="synth-kitti",
-                   choices=["synth-kitti", "synth-nuscenes", "kitti", "nuscenes"])
+    p.add_argument("--method-dir", action="append", default=[], type=Path,
+                   help="a folder of method configs of your own (repeatable)")
+    p.add_argument("--dataset", help="synth-kitti | synth-nuscenes | kitti | nuscenes")
     p.add_argument("--data", type=Path, help="a prepared folder (train.h5, test.h5)")
     p.add_argument("--raw", type=Path, help="raw dataset root (for kitti / nuscenes)")
-    p.add_argument("--profile", default="cpu", choices=["cpu", "paper"])
-    p.add_argument("--synth-size", default="bench", choices=["tiny", "bench"])
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=2, help="prep worker processes")
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--jobs", type=int, default=2,
-                   help="networks trained / methods predicted at once (processes)")
-    p.add_argument("--max-test-pairs", type=int, default=0, help="0: every test pair")
+    p.add_argument("--profile", help="cpu | paper")
+    p.add_argument("--synth-size", help="tiny | bench")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--workers", type=int, help="prep worker processes")
+    p.add_argument("--device")
+    p.add_argument("--jobs", type=int, help="networks trained / methods predicted at once")
+    p.add_argument("--max-test-pairs", type=int, help="0: every test pair")
     p.add_argument("--overwrite", action="store_true", help="retrain and re-predict everything")
     p.add_argument("--overwrite-eval", action="store_true", help="re-predict and re-score")
     p.add_argument("--leaderboards", type=Path, help="default leaderboards/<dataset>")
     p.add_argument("--outputs", type=Path, help="default outputs/")
-    p.add_argument("overrides", nargs="*", help="net.<network>.<key>=v, method.<name>.<opt>=v")
+    p.add_argument("overrides", nargs="*", help="key=value (net.<network>.<key>=v, "
+                                                "method.<name>.<option>=v, jobs=1, ...)")
     return p
 
 
@@ -50,26 +64,32 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> Path | None:
     args = parser().parse_args(argv)
     if args.list_methods:
-        from corri2p.methods import describe_methods
+        from corri2p.methods import describe_methods, load_methods
 
-        print(describe_methods())
+        print(describe_methods(load_methods(args.method_dir)))
         return None
-    from corri2p.bench.harness import BenchConf, parse_overrides, run_benchmark
+    from corri2p.bench.harness import build_bench_conf
+    from corri2p.report import run_and_report
 
     # overrides written right after --methods land in its list: take them back
-    overrides = [m for m in args.methods if "=" in m] + list(args.overrides)
-    args.methods = [m for m in args.methods if "=" not in m]
-    if not args.methods:
+    methods = args.methods or []
+    overrides = [m for m in methods if "=" in m] + list(args.overrides)
+    args.methods = [m for m in methods if "=" not in m] or None
+    if methods and not args.methods:
         raise Corri2pError("--methods: name at least one method or group (see --list-methods)")
-    net, meth = parse_overrides(overrides)
-    conf = BenchConf(methods=args.methods, dataset=args.dataset, profile=args.profile,
-                     data=str(args.data or ""), raw=str(args.raw or ""),
-                     synth_size=args.synth_size, seed=args.seed, workers=args.workers,
-                     device=args.device, jobs=args.jobs, overwrite=args.overwrite,
-                     overwrite_eval=args.overwrite_eval, max_test_pairs=args.max_test_pairs,
-                     leaderboards=str(args.leaderboards or ""), outputs=str(args.outputs or ""),
-                     net_overrides=net, method_overrides=meth)
-    out = run_benchmark(conf)
+    bad = [o for o in overrides if "=" not in o]
+    if bad:
+        raise Corri2pError(f"{bad[0]!r}: not a key=value override")
+    values = {key: str(v) if isinstance(v, Path) else v
+              for flag, key in FLAGS.items() if (v := getattr(args, flag)) is not None}
+    if args.method_dir:
+        values["method_dirs"] = [str(d) for d in args.method_dir]
+    if args.overwrite:
+        values["overwrite"] = True
+    if args.overwrite_eval:
+        values["overwrite_eval"] = True
+    conf = build_bench_conf(args.preset, overrides, **values)
+    out = run_and_report(conf)
     print(f"leaderboards written to {out}")
     return out
 

@@ -24,12 +24,18 @@ def build_conf(
     default: Any,
     *layers: Mapping[str, Any] | DictConfig | str | Path | None,
     overrides: Iterable[str] = (),
+    struct: bool = True,
 ) -> DictConfig:
     """Merge ``default`` (a dataclass type/instance or a dict) with preset layers (dicts,
-    DictConfigs or YAML paths) and ``key=value`` overrides; return a frozen struct config."""
+    DictConfigs or YAML paths) and ``key=value`` overrides; return a frozen config.
+
+    With ``struct`` (the default) no layer may add a key anywhere. Without it, the dataclass
+    sections still refuse unknown keys but fields typed ``dict[str, Any]`` take any key (a
+    method's ``options``, a bench's per-network overrides), to be checked by their reader."""
     conf = OmegaConf.structured(default) if not isinstance(default, Mapping) else OmegaConf.create(
         dict(default))
-    OmegaConf.set_struct(conf, True)
+    if struct:  # otherwise a dataclass's own flags: its sections closed, its dicts open
+        OmegaConf.set_struct(conf, True)
     try:
         for layer in layers:
             if layer is None:

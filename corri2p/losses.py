@@ -47,7 +47,7 @@ class LossConf:
     det_weight: float = 0.5
     form: str = "circle"  # circle (official code) | hardest (paper Eqs. 3-5)
     cell_convention: str = "centre"  # centre (suite) | corner (official: half-cell bias)
-    # DeepI2P classifier (corri2p.methods.deepi2p_loss): focal loss on the frustum labels
+    # DeepI2P classifier (corri2p.methods.deepi2p): focal loss on the frustum labels
     focal_alpha: float = 0.5
     focal_gamma: float = 2.0
     focal_weight: float = 50.0

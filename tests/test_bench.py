@@ -8,13 +8,14 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from corri2p.bench.harness import BenchConf, parse_overrides, run_benchmark
+from corri2p.bench.harness import BenchConf
 from corri2p.data import kitti
 from corri2p.errors import Corri2pError
+from corri2p.report import run_and_report as run_benchmark
 
 pytestmark = pytest.mark.slow  # the harness end to end: make test-slow
 
-TINY = ["epochs=1", "max_steps_per_epoch=1", "batch_size=2", "val.every_epochs=0"]
+TINY = {"epochs": 1, "max_steps_per_epoch": 1, "batch_size": 2, "val": {"every_epochs": 0}}
 METHODS = ["corri2p", "grid_cls_epnp"]
 
 
@@ -29,8 +30,8 @@ def tiny_data(synth_kitti_root, tmp_path_factory):
 def _conf(tiny_data, tmp, **kw):
     base = dict(methods=METHODS, data=str(tiny_data), outputs=str(tmp / "outputs"),
                 leaderboards=str(tmp / "lb"),
-                net_overrides={"corri2p": list(TINY), "deepi2p": list(TINY),
-                               "corri2p_desc": ["epochs=3"]})  # a network this run never trains
+                net={"corri2p": dict(TINY), "deepi2p": dict(TINY),
+                     "corri2p_desc": {"epochs": 3}})  # a network this run never trains
     base.update(kw)
     return BenchConf(**base)
 
@@ -69,11 +70,11 @@ def test_every_table_and_figure(first_run):
     assert "table1_registration.md" in index and "fig6_registration_recall.png" in index
     # the training overrides of the run are stated beside its results, once
     assert index.count("## Overrides of the `cpu` profile") == 1
-    assert f"- `net.corri2p`: `{TINY[0]}`" in index
+    assert f"- `net.corri2p`: `{json.dumps(TINY)}`" in index
     run = json.loads((lb / "run.json").read_text())
-    assert run["net_overrides"] == {"corri2p": list(TINY), "deepi2p": list(TINY)}
+    assert run["net_overrides"] == {"corri2p": TINY, "deepi2p": TINY}
     assert "corri2p_desc" not in index  # only the overrides of what ran are stated
-    assert set(run["network_train_seconds"]) == {"corri2p", "deepi2p"}
+    assert {k.rsplit("-", 1)[0] for k in run["network_train_seconds"]} == {"corri2p", "deepi2p"}
     assert all(v > 0 for v in run["network_train_seconds"].values())
 
 
@@ -94,15 +95,15 @@ def test_config_change_invalidates_exactly_the_affected_caches(first_run, tiny_d
     tmp, _ = first_run
     before = _mtimes(tmp / "outputs" / "synth-kitti" / "cpu")
     # a solver option of one method: only that method's predictions are recomputed
-    run_benchmark(_conf(tiny_data, tmp, method_overrides={"grid_cls_epnp": {"min_points": 5}}))
+    run_benchmark(_conf(tiny_data, tmp, method={"grid_cls_epnp": {"min_points": 5}}))
     after = _mtimes(tmp / "outputs" / "synth-kitti" / "cpu")
     new = set(after) - set(before)
     assert len(new) == 1 and next(iter(new)).startswith("methods/grid_cls_epnp-")
     assert all(after[k] == v for k, v in before.items())
     # a training option of one network: it retrains, and the methods using it re-predict
-    net = dict(_conf(tiny_data, tmp).net_overrides)
-    net["corri2p"] = TINY + ["lr=0.002"]
-    run_benchmark(_conf(tiny_data, tmp, net_overrides=net))
+    net = dict(_conf(tiny_data, tmp).net)
+    net["corri2p"] = {**TINY, "lr": 0.002}
+    run_benchmark(_conf(tiny_data, tmp, net=net))
     later = _mtimes(tmp / "outputs" / "synth-kitti" / "cpu")
     new = set(later) - set(after)
     assert {k.split("/")[0] + "/" + k.split("/")[1].split("-")[0] for k in new} == {
@@ -113,31 +114,63 @@ def test_config_change_invalidates_exactly_the_affected_caches(first_run, tiny_d
             assert (tmp / "outputs" / "synth-kitti" / "cpu" / Path(k).parent / "conf.yaml").exists()
 
 
-def test_bad_arguments(tiny_data, tmp_path):
-    with pytest.raises(Corri2pError, match="unknown"):
-        run_benchmark(_conf(tiny_data, tmp_path, methods=["no_such_method"]))
-    with pytest.raises(Corri2pError, match="net.corri2pp: unknown network"):
-        run_benchmark(_conf(tiny_data, tmp_path, net_overrides={"corri2pp": ["epochs=1"]}))
-    with pytest.raises(Corri2pError, match="method.nope: unknown method"):
-        run_benchmark(_conf(tiny_data, tmp_path, method_overrides={"nope": {"x": 1}}))
+def test_bad_arguments_fail_before_any_work(tiny_data, tmp_path):
+    """Every mistyped key (bench, network, method, pipeline option, solver option) fails in
+    one line naming it, before anything is prepared or trained."""
+    import time
+
+    from corri2p.bench.harness import build_bench_conf
+
+    cases = [
+        (dict(methods=["no_such_method"]), "unknown method 'no_such_method'"),
+        (dict(net={"corri2pp": {"epochs": 1}}), "net.corri2pp: unknown network"),
+        (dict(net={"corri2p": {"epoch": 1}}), "epoch"),
+        (dict(net={"corri2p": {"val": {"every": 1}}}), "every"),
+        (dict(method={"nope": {"x": 1}}), "method.nope: unknown method"),
+        (dict(method={"corri2p": {"img_smpler": "score"}}), "img_smpler"),
+        (dict(method={"corri2p": {"solver_conf": {"iteratons": 9}}}), "iteratons"),
+        (dict(method={"grid_cls_epnp": {"solver": "pnp_defualt"}}), "pnp_defualt"),
+        (dict(dataset="kitty"), "unknown dataset 'kitty'"),
+        (dict(profile="gpu"), "unknown profile 'gpu'"),
+    ]
+    for kw, msg in cases:
+        t0 = time.perf_counter()
+        with pytest.raises(Corri2pError, match=msg) as e:
+            run_benchmark(_conf(tiny_data, tmp_path, **kw))
+        assert "\n" not in str(e.value) and time.perf_counter() - t0 < 30, kw
+    assert not (tmp_path / "outputs").exists() and not (tmp_path / "lb").exists()
+    with pytest.raises(Corri2pError, match="jbos.*valid keys:.*jobs"):
+        build_bench_conf(overrides=["jbos=1"])
+    with pytest.raises(Corri2pError, match="unknown bench preset 'lnog'"):
+        build_bench_conf("lnog")
     with pytest.raises(Corri2pError, match="no test.h5"):
         run_benchmark(_conf(tiny_data, tmp_path, data=str(tmp_path)))
-    with pytest.raises(Corri2pError, match="bad override"):
-        parse_overrides(["lr=1"])
-    net, meth = parse_overrides(["net.corri2p.lr=0.5", "method.corri2p.score_threshold=0.8"])
-    assert net == {"corri2p": ["lr=0.5"]} and meth == {"corri2p": {"score_threshold": 0.8}}
+
+
+def test_bench_presets_resolve():
+    from corri2p.bench.harness import build_bench_conf
+
+    long = build_bench_conf("long-2000")
+    assert list(long.methods) == ["table1", "table2"]
+    assert long.net.corri2p.epochs == 80 and long.net.deepi2p.lr_step_epochs == 64
+    assert long.leaderboards == "leaderboards/synth-kitti-2000steps"
+    assert build_bench_conf("long-4000", ["net.corri2p.epochs=9"]).net.corri2p.epochs == 9
+    assert build_bench_conf("nuscenes").dataset == "synth-nuscenes"
+    assert build_bench_conf().workers == BenchConf().workers  # one source of defaults
 
 
 def test_networks_take_the_image_size_of_their_data(tmp_path):
     from factories import ATTRS, make_pair
 
     from corri2p.data.pairs import write_pairs
-    from corri2p.methods import network_train_conf
+    from corri2p.methods import load_methods, network_train_conf
 
     write_pairs(tmp_path / "train.h5", [make_pair(0), make_pair(1)], ATTRS)  # crop 16x32
-    for key in ("corri2p", "deepi2p"):
-        assert list(network_train_conf(key, "cpu", str(tmp_path)).model.image_hw) == [16, 32]
-        assert list(network_train_conf(key, "cpu").model.image_hw) == [80, 256]
+    zoo = load_methods()
+    for name in ("corri2p", "grid_cls_epnp"):
+        conf = network_train_conf(zoo[name], "cpu", str(tmp_path))
+        assert list(conf.model.image_hw) == [16, 32]
+        assert list(network_train_conf(zoo[name], "cpu").model.image_hw) == [80, 256]
 
 
 def test_run_cli_takes_overrides_written_after_methods(tiny_data, capsys):

@@ -113,20 +113,25 @@ def test_evaluate_cli(test_file, tmp_path):
     assert proc.returncode == 2 and "no such predictions file" in proc.stderr
 
 
-def test_density_table_rows_state_the_profile_point_count(test_file, tmp_path):
-    from corri2p.eval.leaderboards import MethodResult, write_leaderboards
-    from corri2p.methods import select
+def test_density_table_rows_state_the_point_count(test_file, tmp_path):
+    """Table III's rows: the points each network saw (the predictions' ``num_points``), the
+    paper's count and kNN k and the paper's numbers (from the reporting layer's zoo.yaml)."""
+    from corri2p.eval.results import Entry, save_entries, test_protocol, write_run
+    from corri2p.report import write_leaderboards
 
     ids, T = _gt(test_file)
     scores = score_file(write_predictions(tmp_path / "p.h5", [
         {"pair_id": i, "T_est": t} for i, t in zip(ids, T)], {}), test_file)
-    results = [MethodResult(spec, scores) for spec in select(["table3"])]
-    protocol = {"dataset": "unit", "paper_key": "kitti", "perturbation": "p", "points": N,
-                "image": "16x32", "profile": "cpu"}
-    write_leaderboards(results, tmp_path / "lb", protocol)
+    lb = tmp_path / "lb"
+    entries = [Entry(f"corri2p_n{p}", "x", "method", ("table3",), "t", scores,
+                     {"num_points": n}) for p, n in ((10240, 2048), (5120, 1024), (40960, 8192),
+                                                     (20480, 4096))]
+    save_entries(lb, entries)
+    write_run(lb, {"protocol": test_protocol(test_file, "unit", "cpu"), "test_set": "t"})
+    write_leaderboards(lb)
     import pandas as pd
 
-    t3 = pd.read_csv(tmp_path / "lb" / "table3_density.csv")
+    t3 = pd.read_csv(lb / "table3_density.csv")
     assert list(t3["# points"]) == [1024, 2048, 4096, 8192]
     assert list(t3["paper # points"]) == [5120, 10240, 20480, 40960]
     assert list(t3["kNN k"]) == [8, 8, 16, 32]

@@ -34,13 +34,13 @@ def data(synth_kitti_root, tmp_path_factory):
 
 
 def _train_and_score(data, tmp, epochs: int):
-    conf = M.network_train_conf("corri2p", "cpu", str(data),
+    methods = M.load_methods()
+    conf = M.network_train_conf(methods["corri2p"], "cpu", str(data),
                                 [*OVERFIT, f"epochs={epochs}", f"out={tmp / f'run{epochs}'}"])
-    run = train(conf)
+    run = train(conf, methods["corri2p"].family)
     with open(run / "log.jsonl") as f:
         log = [json.loads(line) for line in f]
-    pred = M.predict(M.get_method("corri2p_gtsel"), {"corri2p": run}, data / "test.h5",
-                     tmp / f"pred{epochs}.h5")
+    pred = M.predict(methods["corri2p_gtsel"], run, data / "test.h5", tmp / f"pred{epochs}.h5")
     return log, score_file(pred, data / "test.h5")
 
 

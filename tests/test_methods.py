@@ -15,8 +15,7 @@ from corri2p.eval.predictions import read_predictions
 from corri2p.eval.score import score_file
 from corri2p.geometry import project, transform_points
 from corri2p.losses import overlap_ground_truth
-from corri2p.methods.deepi2p_loss import deepi2p_labels, focal_loss
-from corri2p.methods.pipelines import run_pipeline
+from corri2p.methods.deepi2p import deepi2p_labels, focal_loss
 from corri2p.methods.samplers import iss_keypoints, sift_cells, sift_keypoints
 from corri2p.metrics import pose_errors
 
@@ -25,6 +24,7 @@ TINY = ["model.image_encoder.layers=[1,1,1,1]", "model.image_encoder.width=8",
         "model.point_encoder.channels=[8,32,64]", "model.fusion.hidden=32",
         "model.feature_dim=16", "loss.num_samples=64", "epochs=1", "max_steps_per_epoch=1",
         "batch_size=2", "val.every_epochs=0", "progress=false", "threads=1", "num_workers=0"]
+ZOO = M.load_methods()
 
 
 @pytest.fixture(scope="module")
@@ -38,70 +38,111 @@ def data(synth_kitti_root, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def runs(data, tmp_path_factory):
-    """Every network of the zoo trained for one step (tiny model, cpu profile)."""
+    """Every network of the zoo (by name) trained for one step (tiny model, cpu profile)."""
     from corri2p.train import train
 
     base = tmp_path_factory.mktemp("runs")
-    return {key: train(M.network_train_conf(key, "cpu", str(data), [*TINY, f"out={base / key}"]))
-            for key in M.network_names()}
+    out = {}
+    for m in ZOO.values():
+        for role in m.networks():
+            name = m.network_name(role)
+            if name not in out:
+                conf = M.network_train_conf(m, "cpu", str(data), [*TINY, f"out={base / name}"],
+                                            role)
+                out[name] = train(conf, m.family)
+    return out
 
 
-# --- registry ---------------------------------------------------------------------------------
+def _runs_of(m, runs):
+    return {role: runs[m.network_name(role)] for role in m.networks()}
+
+
+# --- the zoo as configs -----------------------------------------------------------------------
 
 def test_groups_resolve():
-    names = lambda gs: [s.name for s in M.select(gs)]  # noqa: E731
-    assert names(["table1"]) == ["corri2p", "grid_cls_epnp", "deepi2p_3d", "deepi2p_2d"]
+    names = lambda gs: [s.name for s in M.select(gs, ZOO)]  # noqa: E731
+    assert names(["table1"]) == ["corri2p", "deepi2p_2d", "deepi2p_3d", "grid_cls_epnp"]
     assert names(["table4"]) == names(["table1"])
     assert set(names(["table5"])) == {"corri2p", "deepi2p_2d", "sampler_random_random",
                                       "sampler_sift_iss"}
-    t2 = M.select(["table2"])
-    assert {(s.table["table2"]["img"], s.table["table2"]["pc"]) for s in t2} == {
-        ("Random", "Random"), ("Random", "Score"), ("Score", "Random"), ("Score", "ISS"),
-        ("SIFT", "Score"), ("SIFT", "ISS"), ("Score", "Score")}
-    assert all(s.network == "corri2p_desc" for s in t2)
-    assert all((s.score_network == "corri2p") == ("Score" in s.table["table2"].values())
-               for s in t2)
+    t2 = M.select(["table2"], ZOO)
+    assert {(m.conf.options.img_sampler, m.conf.options.pc_sampler) for m in t2} == {
+        ("random", "random"), ("random", "score"), ("score", "random"), ("score", "iss"),
+        ("sift", "score"), ("sift", "iss"), ("score", "score")}
+    assert all(m.network_name() == "corri2p_desc" for m in t2)
+    assert all(("score_network" in m.networks()) == ("score" in m.conf.options.values())
+               for m in t2)
+    assert all(m.network_name("score_network") == "corri2p" for m in t2
+               if "score_network" in m.networks())
     assert len(names(["table3"])) == 4 and "corri2p_noattn" in names(["fig7"])
     abl = set(names(["ablations"]))
     assert abl >= set(names(["table2", "table3", "fig7"])) and "grid_cls_epnp" not in abl
-    assert names(["all"]) == [s.name for s in M.list_methods()]
+    assert names(["all"]) == list(ZOO) and len(ZOO) == 18
     assert names(["corri2p,table1", "deepi2p_2d"]) == names(["table1"])  # each once
     with pytest.raises(Corri2pError, match="unknown method"):
-        M.select(["nope"])
-    text = M.describe_methods()
-    assert all(s.name in text for s in M.list_methods())
+        M.select(["nope"], ZOO)
+    text = M.describe_methods(ZOO)
+    assert all(name in text for name in ZOO)
 
 
-def test_paper_numbers():
-    c = M.get_method("corri2p").paper
-    assert c["kitti"]["rte"] == (0.74, 0.65) and c["nuscenes"]["rre"] == (2.65, 1.93)
-    assert c["kitti"]["table4"]["size_mb"] == 141.07
-    assert c["kitti"]["table5"]["img"] == (0.783, 0.903, 0.838)
-    assert M.get_method("sampler_sift_iss").paper["kitti"]["table5"]["pc"] == (0.044, 0.268,
-                                                                              0.076)
-    assert M.get_method("sampler_random_score").paper["kitti"]["table2"]["rte"] == (0.94, 0.71)
-    assert M.get_method("corri2p_n5120").paper["kitti"]["table3"]["rre"] == (2.72, 1.91)
-    assert M.get_method("grid_cls_epnp").paper["kitti"]["table4"]["pose_s"] == 0.04
+def test_method_config_errors_name_the_key(tmp_path):
+    """A typo anywhere in a method config fails at load, in one line naming the key."""
+    cases = {
+        "famly: corri2p\n": "famly",
+        "family: nope\n": "nope",
+        "family: corri2p\ngroups: [tabel1]\n": "tabel1",
+        "family: corri2p\npipeline: grid_cls\n": "grid_cls",
+        "family: corri2p\noptions: {img_smpler: score}\n": "img_smpler",
+        "family: corri2p\noptions: {img_sampler: sfit}\n": "sfit",
+        "family: corri2p\noptions: {solver: epnp_ransac_papr}\n": "epnp_ransac_papr",
+        "family: corri2p\noptions: {solver_conf: {iteratons: 5}}\n": "iteratons",
+        "family: deepi2p\npipeline: inverse_projection\noptions: {solver: pnp_default}\n":
+            "pnp_default",
+        "family: corri2p\nnetwork: {nme: x}\n": "nme",
+        "family: corri2p\nnetwork: {profiles: {gpu: {}}}\n": "gpu",
+    }
+    for i, (text, key) in enumerate(cases.items()):
+        path = tmp_path / f"m{i}.yaml"
+        path.write_text(text)
+        with pytest.raises(Corri2pError) as e:
+            M.load_method(path)
+        msg = str(e.value)
+        assert key in msg and "\n" not in msg, msg
+    bad = tmp_path / "train_typo.yaml"
+    bad.write_text("family: corri2p\nnetwork: {train: {loss: {det_wieght: 0}}}\n")
+    m = M.load_method(bad)  # the training layer is checked when the config is built
+    with pytest.raises(Corri2pError, match="det_wieght"):
+        M.network_train_conf(m, "cpu")
 
 
 def test_network_confs():
-    c = M.network_train_conf("corri2p_desc", "cpu")
+    c = M.network_train_conf(ZOO["sampler_sift_iss"], "cpu")
     assert c.loss.det_weight == 0 and c.model.fusion.mode == "softmax"
-    c = M.network_train_conf("corri2p_noattn", "paper")
+    c = M.network_train_conf(ZOO["corri2p_noattn"], "paper")
     assert c.loss.det_weight == 0 and c.model.fusion.mode == "none"
     for p, (cpu_n, k) in {5120: (1024, 8), 10240: (2048, 8), 40960: (8192, 32)}.items():
-        c = M.network_train_conf(f"corri2p_n{p}", "cpu")
+        c = M.network_train_conf(ZOO[f"corri2p_n{p}"], "cpu")
         assert (c.num_points, c.model.point_encoder.k_ab) == (cpu_n, k)
-        c = M.network_train_conf(f"corri2p_n{p}", "paper")
+        c = M.network_train_conf(ZOO[f"corri2p_n{p}"], "paper")
         assert c.num_points == (0 if p == 40960 else p) and c.model.point_encoder.k_ab == k
-    assert M.canonical_network("corri2p_n20480", "cpu") == "corri2p"
-    assert M.canonical_network("corri2p_n40960", "paper") == "corri2p"
-    assert M.canonical_network("corri2p_n40960", "cpu") == "corri2p_n40960"
-    d = M.network_train_conf("deepi2p", "paper")
-    assert (d.method, d.model.name, d.model.fusion.mode, d.model.stride) == (
+    from corri2p.train import train_identity
+
+    same = lambda a, b, prof: train_identity(M.network_train_conf(ZOO[a], prof)) == \
+        train_identity(M.network_train_conf(ZOO[b], prof))  # noqa: E731
+    assert same("corri2p_n20480", "corri2p", "cpu")  # one training run serves both
+    assert same("corri2p_n40960", "corri2p", "paper")
+    assert not same("corri2p_n40960", "corri2p", "cpu")
+    d = M.network_train_conf(ZOO["grid_cls_epnp"], "paper")
+    assert (d.family, d.model.name, d.model.fusion.mode, d.model.stride) == (
         "deepi2p", "deepi2p", "mean", 32)
     assert (d.lr, d.lr_gamma, d.lr_step_epochs) == (1e-3, 0.5, 20)
-    assert M.network_train_conf("deepi2p", "cpu", overrides=["epochs=3"]).epochs == 3
+    c = M.network_train_conf(ZOO["deepi2p_2d"], "cpu")
+    assert (c.model.stride, c.model.image_hw, c.lr_step_epochs) == (16, [80, 256], 8)
+    assert M.network_train_conf(ZOO["deepi2p_3d"], "cpu", overrides=["epochs=3"]).epochs == 3
+    assert M.network_train_conf(ZOO["deepi2p_3d"], "cpu", overrides={"epochs": 4}).epochs == 4
+    # the cpu budget: 25 batches of 8 per epoch, one thread
+    c = M.network_train_conf(ZOO["corri2p"], "cpu")
+    assert (c.max_steps_per_epoch, c.batch_size, c.epochs, c.threads) == (25, 8, 10, 1)
 
 
 # --- DeepI2P labels and loss ------------------------------------------------------------------
@@ -218,7 +259,7 @@ def _perfect_outputs(it: dict, stride: int) -> tuple[dict, dict]:
            "image": (it["image"].permute(1, 2, 0).numpy() * 255).astype(np.uint8)}
     out = {"img_feat": img_feat, "img_score": gt["overlap"][0].numpy().astype(np.float32),
            "pc_feat": pc_feat, "pc_score": inside.astype(np.float32),
-           "grid_logits": np.eye(h * w, dtype=np.float32)[:, cell.clip(0)], "grid_hw": (h, w)}
+           "grid_logits": np.eye(h * w, dtype=np.float32)[:, cell.clip(0)]}
     return out, ctx
 
 
@@ -233,7 +274,8 @@ def test_pipelines_on_perfect_outputs(data, pipeline, stride, options, max_rte, 
     for i in range(2):
         it = ds[i]
         out, ctx = _perfect_outputs(it, stride)
-        row = run_pipeline(pipeline, out, ctx, options, np.random.default_rng(0))
+        family = M.load_family("corri2p" if pipeline == "correspondence" else "deepi2p")
+        row = family.run(pipeline, out, ctx, options, np.random.default_rng(0))
         assert row["pc_overlap"].shape == (4096,) and row["num_corr"] > 100
         t_gt = it["T_cam_pc"].double().numpy()
         if pipeline == "grid_cls" and np.linalg.norm(t_gt[:3, 3]) >= 14.14:
@@ -252,19 +294,18 @@ def test_grid_cls_rejects_too_few_points(data):
     out, ctx = _perfect_outputs(it, 16)
     out["pc_score"] = np.zeros_like(out["pc_score"])
     out["pc_score"][:3] = 1.0
-    row = run_pipeline("grid_cls", out, ctx, {}, np.random.default_rng(0))
+    row = M.load_family("deepi2p").run("grid_cls", out, ctx, {}, np.random.default_rng(0))
     assert not row["valid"] and np.isnan(row["T_est"]).all() and row["num_corr"] == 3
 
 
 # --- every registered method: train one step, predict, score ----------------------------------
 
-@pytest.mark.parametrize("name", [s.name for s in M.list_methods()])
+@pytest.mark.parametrize("name", list(ZOO))
 def test_smoke_every_method(name, data, runs, tmp_path):
-    spec = M.get_method(name)
-    for key in spec.networks:
-        assert (runs[key] / "model.pt").is_file()
-    path = M.predict(spec, {k: runs[k] for k in spec.networks}, data / "test.h5",
-                     tmp_path / "pred.h5", max_pairs=2)
+    m = ZOO[name]
+    for run in _runs_of(m, runs).values():
+        assert (run / "model.pt").is_file()
+    path = M.predict(m, _runs_of(m, runs), data / "test.h5", tmp_path / "pred.h5", max_pairs=2)
     pred = read_predictions(path)
     assert len(pred.pair_id) == 2 and pred.T_est.shape == (2, 4, 4)
     for T, ok in zip(pred.T_est, pred.valid):
@@ -274,16 +315,19 @@ def test_smoke_every_method(name, data, runs, tmp_path):
     with PairFile(data / "test.h5") as f:
         n_stored = f.field("points").shape[1]
     assert all(len(x) == n_stored for x in pred.extra["pc_overlap"])
-    has_corr = spec.pipeline in ("correspondence", "grid_cls")
+    has_corr = m.pipeline in ("correspondence", "grid_cls")
     assert ("corr_uv" in pred.extra) == has_corr
-    assert ("img_overlap" in pred.extra) == (spec.pipeline == "correspondence")
+    assert ("img_overlap" in pred.extra) == (m.pipeline == "correspondence")
     a = pred.attrs
     assert a["method"] == name and a["num_params"] > 0 and a["gflops"] > 0
     assert a["size_mb"] > 0 and a["peak_memory_mb"] > 0
-    assert a["grid_stride"] == (16 if spec.network == "deepi2p" else 4)
+    assert a.get("grid_stride") == ({"grid_cls": 16, "correspondence": 4}.get(m.pipeline))
+    from corri2p.eval.predictions import test_set_fingerprint
+
+    assert a["test_set"] == test_set_fingerprint(data / "test.h5")
     scores = score_file(path, data / "test.h5")
     assert scores.summary["n_predicted"] == 2
-    if spec.options.get("img_sampler") == "gt":  # the oracle sampler: exact overlap
+    if m.conf.options.get("img_sampler") == "gt":  # the oracle sampler: exact overlap
         assert scores.per_pair["overlap_img_precision"][:2].min() == 1.0
 
 
@@ -291,9 +335,9 @@ def test_smoke_every_method(name, data, runs, tmp_path):
 
 _PREDICT = """
 import sys, corri2p.methods as M
-spec = M.get_method(sys.argv[1])
-nets = dict(zip(spec.networks, sys.argv[4:]))
-path = M.predict(spec, nets, sys.argv[2], sys.argv[3], max_pairs=3)
+m = M.load_methods()[sys.argv[1]]
+nets = dict(zip(m.networks(), sys.argv[4:]))
+path = M.predict(m, nets, sys.argv[2], sys.argv[3], max_pairs=3)
 """
 
 
@@ -306,8 +350,7 @@ def test_two_processes_give_identical_predictions(name, data, runs, tmp_path):
     import subprocess
     import sys
 
-    spec = M.get_method(name)
-    nets = [str(runs[k]) for k in spec.networks]
+    nets = [str(r) for r in _runs_of(ZOO[name], runs).values()]
     preds = []
     for i in range(2):
         out = tmp_path / f"pred{i}.h5"

@@ -8,13 +8,11 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from corri2p.bench import perf_curve, perf_prep
+from corri2p.data import kitti
+from corri2p.errors import Corri2pError
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmark"))
-
-import perf_curve  # noqa: E402
-import perf_prep  # noqa: E402
-
-from corri2p.data import kitti  # noqa: E402
-from corri2p.errors import Corri2pError  # noqa: E402
 
 
 @pytest.fixture(scope="module")

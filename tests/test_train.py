@@ -14,7 +14,9 @@ import torch
 
 from corri2p.errors import Corri2pError
 from corri2p.losses import overlap_ground_truth
-from corri2p.train import build_train_conf, train
+from corri2p.methods import load_family
+from corri2p.train import build_train_conf
+from corri2p.train import train as _train
 from corri2p.train.augment import color_jitter
 from corri2p.train.synthetic import write_synthetic_pairs
 from corri2p.train.trainer import lr_factor
@@ -39,9 +41,16 @@ def pair_dir(tmp_path_factory) -> Path:
     return d
 
 
+FAMILY = load_family("corri2p")
+
+
 def _conf(pair_dir: Path, out: Path, *extra: str):
-    return build_train_conf("corri2p", "cpu", [f"data={pair_dir}", f"out={out}", *TINY_MODEL,
-                                               *extra])
+    return build_train_conf(FAMILY, "cpu", overrides=[f"data={pair_dir}", f"out={out}",
+                                                      *TINY_MODEL, *extra])
+
+
+def train(conf):
+    return _train(conf, FAMILY)
 
 
 def test_lr_schedule():

@@ -404,6 +404,7 @@ class _Payload:
 def test_a_malicious_checkpoint_is_refused_without_running(tmp_path):
     import torch
 
+    from corri2p.methods import load_family
     from corri2p.methods.predict import load_network
     from corri2p.train.checkpoint import load_checkpoint
 
@@ -414,7 +415,7 @@ def test_a_malicious_checkpoint_is_refused_without_running(tmp_path):
     with pytest.raises(InputError, match="not a safe corri2p checkpoint"):
         load_checkpoint(run / "model.pt")
     with pytest.raises(InputError, match="not a safe corri2p checkpoint"):
-        load_network(run)
+        load_network(run, load_family("corri2p"))
     assert not marker.exists()
 
 

@@ -1,6 +1,7 @@
-"""The main job: prepare what is missing, train or reuse each network, predict with every
-method on the same frozen test pairs (pass one), score the predictions (pass two), write the
-leaderboards.
+"""The main job: check the whole config, prepare what is missing, train or reuse each network,
+predict with every method on the same frozen test pairs (pass one), score the predictions
+(pass two) and write the scored results into the leaderboard folder
+(:mod:`corri2p.eval.results`), from which the reporting layer writes the tables.
 
 Caches, each keyed by a hash of everything it depends on, so a changed config never reuses a
 stale result and an unchanged one is never recomputed:
@@ -29,31 +30,35 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
 from .. import jsonio
-from ..conf import conf_hash, conf_to_dict, save_conf
+from ..conf import build_conf, conf_hash, conf_to_dict, save_conf
 from ..errors import Corri2pError, InputError
 from ..filehash import checksum_matches, record_checksum
 from ..settings import leaderboards_dir, outputs_dir, prepared_dir, raw_dir
+from ..train import PROFILES, train_identity
 
-__all__ = ["BenchConf", "DATASETS", "run_benchmark", "prepare_dataset"]
+__all__ = ["BenchConf", "DATASETS", "build_bench_conf", "bench_preset_path", "plan_benchmark",
+           "run_benchmark", "prepare_dataset"]
 
 DATASETS = ("synth-kitti", "synth-nuscenes", "kitti", "nuscenes")
-PERTURBATION = "yaw U(-2π, 2π) about camera y; tx, tz U(-10, 10) m; ty = 0"
 
 
 @dataclass
 class BenchConf:
-    methods: list[str] = field(default_factory=lambda: ["all"])
-    dataset: str = "synth-kitti"
-    profile: str = "cpu"
+    """The benchmark config: these defaults, then a preset (``corri2p/configs/bench/<name>.yaml``
+    or a YAML path), then ``key=value`` overrides (``benchmark/run.py``)."""
+
+    methods: list[str] = field(default_factory=lambda: ["all"])  # names and groups
+    dataset: str = "synth-kitti"  # synth-kitti | synth-nuscenes | kitti | nuscenes
+    profile: str = "cpu"  # cpu | paper
     data: str = ""  # a prepared folder (train.h5 / test.h5); default from dataset + profile
     raw: str = ""  # raw dataset root (kitti / nuscenes); synthetic data is generated if absent
-    synth_size: str = "bench"  # size of generated synthetic raw data
+    synth_size: str = "bench"  # size of generated synthetic raw data: tiny | bench
     seed: int = 0
-    workers: int = 2  # prep workers
+    workers: int = 2  # prep and generator worker processes
     device: str = "cpu"
     threads: int = 1  # torch CPU threads for prediction (0: torch's default)
     jobs: int = 2  # networks trained / methods predicted at once, one process each
@@ -62,8 +67,40 @@ class BenchConf:
     max_test_pairs: int = 0  # 0: every test pair
     leaderboards: str = ""  # default leaderboards/<dataset>
     outputs: str = ""  # default outputs/
-    net_overrides: dict[str, list[str]] = field(default_factory=dict)  # key -> [k=v, ...]
-    method_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)  # name -> options
+    method_dirs: list[str] = field(default_factory=list)  # folders of method configs
+    # per network name (a method config's network.name): a layer over its training config
+    net: dict[str, Any] = field(default_factory=dict)
+    # per method name: a layer over its pipeline options
+    method: dict[str, Any] = field(default_factory=dict)
+
+
+def bench_preset_path(name: str) -> Path:
+    """A bench preset: ``corri2p/configs/bench/<name>.yaml``, or ``name`` itself when it is a
+    YAML file."""
+    path = Path(name)
+    if path.suffix in (".yaml", ".yml"):
+        if not path.is_file():
+            raise Corri2pError(f"{path}: no such bench preset file")
+        return path
+    here = Path(__file__).resolve().parents[1] / "configs" / "bench"
+    path = here / f"{name}.yaml"
+    if not path.is_file():
+        known = ", ".join(sorted(p.stem for p in here.glob("*.yaml")))
+        raise Corri2pError(f"unknown bench preset {name!r}; known: {known}")
+    return path
+
+
+def build_bench_conf(preset: str = "", overrides: Sequence[str] = (),
+                     **values: Any) -> DictConfig:
+    """The frozen bench config: :class:`BenchConf`, the preset, ``values`` (keyword
+    arguments), then ``key=value`` overrides; an unknown key raises naming it and the valid
+    ones."""
+    layers = [bench_preset_path(preset) if preset else None, values or None]
+    try:
+        return build_conf(BenchConf, *layers, overrides=list(overrides), struct=False)
+    except Corri2pError as e:
+        raise Corri2pError(f"bench: {str(e).removeprefix('bad configuration: ')}; valid keys: "
+                           f"{', '.join(OmegaConf.structured(BenchConf))}") from None
 
 
 def _prep_preset(dataset: str, profile: str) -> str:
@@ -206,23 +243,70 @@ class _Stage:
     name: str
 
 
-def run_benchmark(conf: BenchConf) -> Path:
-    """Run the whole job of ``conf``; return the leaderboards folder."""
-    from ..eval.leaderboards import MethodResult, write_leaderboards, write_root_index
-    from ..eval.predictions import read_predictions
-    from ..eval.score import score_predictions
-    from ..methods import NETWORKS, list_methods, network_train_conf, select
+@dataclass
+class _Plan:
+    """The resolved run: the methods with their checked options."""
+
+    methods: list[Any]
+    options: dict[str, dict[str, Any]]
+
+
+def plan_benchmark(conf: DictConfig) -> _Plan:
+    """Resolve and check everything a run needs before any data is made or network trained:
+    the methods, every ``net.<name>`` and ``method.<name>`` override, each method's options
+    (and solver options) and each network's training config. A bad key fails here, in
+    seconds, naming the key and the valid ones."""
+    from ..methods import load_methods, network_train_conf, select
 
     if conf.dataset not in DATASETS:
-        raise Corri2pError(f"unknown dataset {conf.dataset!r}; known: {', '.join(DATASETS)}")
+        raise Corri2pError(f"dataset: unknown dataset {conf.dataset!r}; known: "
+                           f"{', '.join(DATASETS)}")
+    if conf.profile not in PROFILES:
+        raise Corri2pError(f"profile: unknown profile {conf.profile!r}; known: "
+                           f"{', '.join(PROFILES)}")
+    every = load_methods(conf.method_dirs)
+    specs = select(list(conf.methods), every)
+    nets = {m.network_name(r) for m in every.values() for r in m.networks()}
+    unknown = sorted(set(conf.net) - nets)
+    if unknown:
+        raise Corri2pError(f"net.{unknown[0]}: unknown network; known: {', '.join(sorted(nets))}")
+    unknown = sorted(set(conf.method) - set(every))
+    if unknown:
+        raise Corri2pError(f"method.{unknown[0]}: unknown method; known: {', '.join(every)}")
+    options = {}
+    for m in specs:
+        options[m.name] = m.options(_layer(conf.method, m.name))
+        for role in m.networks():
+            network_train_conf(m, conf.profile, "", _layer(conf.net, m.network_name(role)), role)
+    return _Plan(specs, options)
+
+
+def _layer(section: Any, name: str) -> dict[str, Any]:
+    """The override layer of ``name`` in a ``net`` / ``method`` section ({} when none)."""
+    value = section.get(name) if section else None
+    if value is None:
+        return {}
+    if not isinstance(value, (dict, DictConfig)):
+        raise Corri2pError(f"{name}: overrides must be keys (e.g. {name}.epochs=80), got "
+                           f"{value!r}")
+    return conf_to_dict(value)
+
+
+def run_benchmark(conf: DictConfig | BenchConf) -> Path:
+    """Run the whole job of ``conf`` (see module doc) and write its scored results into the
+    leaderboard folder (``results.json``, ``per_pair/``, ``run.json``:
+    :mod:`corri2p.eval.results`); return that folder. The tables, figures and pages are the
+    reporting layer's (``corri2p.report.write_leaderboards``, which ``benchmark/run.py``
+    calls)."""
+    from ..eval.predictions import read_predictions, test_set_fingerprint
+    from ..eval.results import Entry, load_entries, save_entries, test_protocol, write_run
+    from ..eval.score import score_predictions
+    from ..methods import network_train_conf
+
+    if not isinstance(conf, DictConfig):
+        conf = build_bench_conf(**asdict(conf))
     t0 = time.perf_counter()
-    specs = select(list(conf.methods))
-    unknown = sorted(set(conf.net_overrides) - set(NETWORKS))
-    if unknown:
-        raise Corri2pError(f"net.{unknown[0]}: unknown network; known: {', '.join(NETWORKS)}")
-    unknown = sorted(set(conf.method_overrides) - {m.name for m in list_methods()})
-    if unknown:
-        raise Corri2pError(f"method.{unknown[0]}: unknown method (see --list-methods)")
+    plan = plan_benchmark(conf)
     data = prepare_dataset(conf)
     skipped = skipped_frames(data)
     for s in skipped:
@@ -233,131 +317,121 @@ def run_benchmark(conf: BenchConf) -> Path:
 
     # resolve every cache key first, so the progress bar knows the work ahead; networks with
     # the same training identity (e.g. a density variant equal to CorrI2P) share one run
-    keys = sorted({k for spec in specs for k in spec.networks}, key=list(NETWORKS).index)
-    networks: dict[str, tuple[Any, Path]] = {}
-    by_hash: dict[str, Path] = {}
-    for net_key in keys:
-        tconf = network_train_conf(net_key, conf.profile, str(data),
-                                   conf.net_overrides.get(net_key, []))
-        ident = {k: v for k, v in conf_to_dict(tconf).items()
-                 if k not in ("out", "resume", "progress", "data", "num_workers", "threads")}
-        key = conf_hash({"train": ident, "data": fingerprint})
-        run_dir = by_hash.setdefault(key, out_root / "networks" / f"{net_key}-{key}")
-        networks[net_key] = (tconf, run_dir)
+    networks: dict[Path, tuple[Any, Any]] = {}  # run folder -> (train conf, method)
+    roles: dict[str, dict[str, Path]] = {}  # method -> role -> run folder
+    for m in plan.methods:
+        roles[m.name] = {}
+        for role in m.networks():
+            name = m.network_name(role)
+            tconf = network_train_conf(m, conf.profile, str(data), _layer(conf.net, name), role)
+            key = conf_hash({"train": train_identity(tconf), "data": fingerprint})
+            run_dir = next((d for d in networks if d.name.endswith(f"-{key}")),
+                           out_root / "networks" / f"{name}-{key}")
+            networks.setdefault(run_dir, (tconf, m))
+            roles[m.name][role] = run_dir
     methods: dict[str, tuple[Any, Path]] = {}
-    for spec in specs:
-        options = {**spec.options, **conf.method_overrides.get(spec.name, {})}
-        spec = type(spec)(**{**asdict(spec), "options": options})
-        runs = sorted(networks[k][1].name for k in spec.networks)
-        key = conf_hash({"method": asdict(spec), "networks": runs, "test": fingerprint,
-                         "max_pairs": conf.max_test_pairs})
-        methods[spec.name] = (spec, out_root / "methods" / f"{spec.name}-{key}")
+    for m in plan.methods:
+        key = conf_hash({"family": m.family.name, "pipeline": m.pipeline,
+                         "options": plan.options[m.name],
+                         "networks": {r: d.name for r, d in roles[m.name].items()},
+                         "test": fingerprint, "max_pairs": conf.max_test_pairs})
+        methods[m.name] = (m, out_root / "methods" / f"{m.name}-{key}")
 
-    unique_runs = {d: k for k, (_, d) in reversed(list(networks.items()))}
-    stages = [_Stage("train", k) for d, k in unique_runs.items()
+    stages = [_Stage("train", str(d)) for d in networks
               if conf.overwrite or not _reusable_model(d)]
-    retrained = {networks[s.name][1] for s in stages}
-    stages += [_Stage("predict", n) for n, (spec, d) in methods.items()
+    retrained = {Path(s.name) for s in stages}
+    stages += [_Stage("predict", n) for n, (m, d) in methods.items()
                if conf.overwrite or conf.overwrite_eval
-               or any(networks[k][1] in retrained for k in spec.networks)
+               or any(r in retrained for r in roles[n].values())
                or not _reusable_predictions(d / "predictions.h5")]
     bar = tqdm(total=len(stages) + len(methods) + 1, desc="benchmark", unit="stage",
                dynamic_ncols=True, file=sys.stderr, disable=None)
 
     train_jobs = []
     for stage in (s for s in stages if s.kind == "train"):
-        tconf, run_dir = networks[stage.name]
-        if conf.overwrite and run_dir.exists():
-            shutil.rmtree(run_dir)
-        elif not _resumable(run_dir):
+        run_dir = Path(stage.name)
+        tconf, m = networks[run_dir]
+        if (conf.overwrite and run_dir.exists()) or not _resumable(run_dir):
             shutil.rmtree(run_dir)
         run_dir.parent.mkdir(parents=True, exist_ok=True)
-        train_jobs.append((f"train {stage.name}", OmegaConf.merge(tconf, {
-            "out": str(run_dir), "resume": run_dir.exists(), "device": conf.device,
-            "progress": conf.jobs <= 1})))
+        train_jobs.append((f"train {run_dir.name.rsplit('-', 1)[0]}", (m.ref(), OmegaConf.merge(
+            tconf, {"out": str(run_dir), "resume": run_dir.exists(), "device": conf.device,
+                    "progress": conf.jobs <= 1}))))
     _run_jobs(_train_job, train_jobs, conf.jobs, bar)
 
     predict_jobs = []
     for stage in (s for s in stages if s.kind == "predict"):
-        spec, mdir = methods[stage.name]
+        m, mdir = methods[stage.name]
         mdir.mkdir(parents=True, exist_ok=True)
-        runs = {k: networks[k][1] for k in spec.networks}
-        save_conf({"method": asdict(spec),
-                   "networks": {k: conf_to_dict(networks[k][0]) for k in spec.networks},
-                   "network_runs": {k: str(v) for k, v in runs.items()},
-                   "data": str(data), "test_fingerprint": fingerprint},
-                  mdir / "conf.yaml")
-        predict_jobs.append((f"predict {spec.name}", (spec, runs, test_file,
-                                                       mdir / "predictions.h5", conf.device,
-                                                       conf.max_test_pairs or None,
-                                                       conf.threads)))
+        runs = roles[m.name]
+        save_conf({"method": m.name, "config": conf_to_dict(m.conf), "path": str(m.path),
+                   "options": plan.options[m.name],
+                   "networks": {r: conf_to_dict(networks[d][0]) for r, d in runs.items()},
+                   "network_runs": {r: str(d) for r, d in runs.items()},
+                   "data": str(data), "test_fingerprint": fingerprint}, mdir / "conf.yaml")
+        predict_jobs.append((f"predict {m.name}", (str(m.path), plan.options[m.name],
+                                                   {r: str(d) for r, d in runs.items()},
+                                                   str(test_file), str(mdir / "predictions.h5"),
+                                                   conf.device, conf.max_test_pairs or None,
+                                                   conf.threads)))
     _run_jobs(_predict_job, predict_jobs, conf.jobs, bar)
 
-    results = []
-    for name, (spec, mdir) in methods.items():
+    test_set = test_set_fingerprint(test_file)
+    entries = []
+    for name, (m, mdir) in methods.items():
         bar.set_description(f"score {name}")
         pred_path = mdir / "predictions.h5"
         pred = read_predictions(pred_path)
         scores = score_predictions(pred, test_file)
         (mdir / "summary.json").write_text(jsonio.dumps(scores.summary, indent=2))
-        results.append(MethodResult(spec, scores, pred.attrs, pred_path))
+        attrs = {k: v for k, v in pred.attrs.items() if isinstance(v, (str, int, float, bool))}
+        info = {"networks": {r: d.name for r, d in roles[name].items()},
+                "train_seconds": {r: _train_seconds(d) for r, d in roles[name].items()},
+                "config": _relative(m.path)}
+        entries.append(Entry(name, m.label, "method", m.groups, test_set, scores, attrs,
+                             _relative(pred_path), info))
         bar.update(1)
 
-    bar.set_description("leaderboards")
-    from ..data.pairs import PairFile
-
-    with PairFile(test_file) as f:
-        attrs = f.attrs
-    protocol = {
-        "dataset": conf.dataset,
-        "paper_key": "nuscenes" if "nuscenes" in conf.dataset else "kitti",
-        "perturbation": PERTURBATION,
-        "points": attrs.get("num_points"),
-        "image": "x".join(str(x) for x in attrs.get("crop_hw", attrs.get("image_hw", []))),
-        "profile": conf.profile,
-        "skipped_frames": skipped,
-    }
+    bar.set_description("results")
     lb = Path(conf.leaderboards) if conf.leaderboards else leaderboards_dir() / conf.dataset
-    write_leaderboards(results, lb, protocol, test_file)
-    # what differs from the profile, for the networks and methods this run used
-    net_over = {k: v for k, v in conf.net_overrides.items() if k in networks}
-    meth_over = {k: v for k, v in conf.method_overrides.items() if k in methods}
-    if net_over or meth_over:
-        lines = [f"- `net.{k}`: {', '.join(f'`{v}`' for v in vs)}"
-                 for k, vs in sorted(net_over.items())]
-        lines += [f"- `method.{k}`: {', '.join(f'`{o}={v}`' for o, v in opts.items())}"
-                  for k, opts in sorted(meth_over.items())]
-        with open(lb / "README.md", "a") as f:
-            f.write(f"\n## Overrides of the `{conf.profile}` profile\n\n"
-                    + "\n".join(lines) + "\n")
-    if lb.resolve().parent == leaderboards_dir().resolve():  # a folder of the suite's index
-        write_root_index(lb.parent)
-    (lb / "run.json").write_text(jsonio.dumps({
-        "methods": [r.spec.name for r in results], "profile": conf.profile,
-        "data": _relative(data), "seconds": round(time.perf_counter() - t0, 1),
-        "network_train_seconds": {k: _train_seconds(d) for k, (_, d) in networks.items()},
-        "net_overrides": net_over, "method_overrides": meth_over,
+    lb.mkdir(parents=True, exist_ok=True)
+    kept = [e for e in load_entries(lb) if e.source == "submission"]
+    names = {e.name for e in entries}
+    save_entries(lb, entries + [e for e in kept if e.name not in names])
+    used = {m.network_name(r) for m in plan.methods for r in m.networks()}
+    write_run(lb, {
+        "methods": [m.name for m in plan.methods], "profile": conf.profile,
+        "protocol": test_protocol(test_file, conf.dataset, conf.profile),
+        "data": _relative(data), "test_file": _relative(test_file), "test_set": test_set,
+        "seconds": round(time.perf_counter() - t0, 1),
+        "network_train_seconds": {d.name: _train_seconds(d) for d in networks},
+        # what differs from the profile, for the networks and methods this run used
+        "net_overrides": {k: v for k, v in conf_to_dict(conf.net).items() if k in used},
+        "method_overrides": {k: v for k, v in conf_to_dict(conf.method).items()
+                             if k in methods},
         "skipped_frames": {"count": len(skipped), "frames": skipped},
-    }, indent=2))
+    })
     bar.update(1)
     bar.close()
     return lb
 
 
-def _train_job(tconf: Any) -> None:
-    from .. import methods  # noqa: F401  (registers the zoo's trainer methods, e.g. deepi2p)
+def _train_job(args: tuple) -> None:
+    from ..methods import load_family
     from ..train import train
 
-    train(tconf)
+    (family, family_path), tconf = args
+    train(tconf, load_family(family, family_path))
 
 
 def _predict_job(args: tuple) -> None:
-    from ..methods import predict
+    from ..methods import load_method, predict
 
-    spec, runs, test_file, out, device, max_pairs, threads = args
+    path, options, runs, test_file, out, device, max_pairs, threads = args
     if device == "cpu" and threads:
         torch.set_num_threads(threads)
-    predict(spec, runs, test_file, out, device=device, max_pairs=max_pairs)
+    predict(load_method(path), runs, test_file, out, device=device, max_pairs=max_pairs,
+            options=options)
 
 
 def _run_jobs(fn: Any, jobs: list[tuple[str, Any]], n_jobs: int, bar: tqdm) -> None:
@@ -383,21 +457,3 @@ def _run_jobs(fn: Any, jobs: list[tuple[str, Any]], n_jobs: int, bar: tqdm) -> N
                 bar.update(1)
             if pending:
                 bar.set_description(", ".join(list(pending.values())[:n_jobs]))
-
-
-def parse_overrides(items: Sequence[str]) -> tuple[dict[str, list[str]], dict[str, dict]]:
-    """``net.<key>.<dotted>=value`` and ``method.<name>.<option>=value`` overrides."""
-    net: dict[str, list[str]] = {}
-    meth: dict[str, dict[str, Any]] = {}
-    for item in items:
-        lhs, sep, value = item.partition("=")
-        parts = lhs.split(".")
-        if not sep or len(parts) < 3 or parts[0] not in ("net", "method"):
-            raise Corri2pError(f"bad override {item!r}: use net.<network>.<key>=value or "
-                               "method.<name>.<option>=value")
-        if parts[0] == "net":
-            net.setdefault(parts[1], []).append(f"{'.'.join(parts[2:])}={value}")
-        else:
-            meth.setdefault(parts[1], {})[".".join(parts[2:])] = OmegaConf.from_dotlist(
-                [f"v={value}"]).v
-    return net, meth

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 from typing import Any
 
@@ -17,8 +16,9 @@ def add_prep_args(p: argparse.ArgumentParser, preset: str, dataset: str) -> None
     p.add_argument("--preset", default=preset, help=f"prep preset ({preset}, {preset}-cpu)")
     p.add_argument("--seed", type=int, default=0,
                    help="seeds point sampling and the random transforms")
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
-                   help="worker processes (0: run in this process)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes (0: run in this process; default: the library's, "
+                        "one per CPU core)")
     p.add_argument("--num-shards", type=int, default=1, help="split the frames for an array job")
     p.add_argument("--shard-index", type=int, default=0,
                    help="this job's shard; rerun without --num-shards to merge")

@@ -470,7 +470,7 @@ def run_prep(
     attrs: Mapping[str, Any],
     crop_hw: Mapping[str, Sequence[int]],
     inputs: Mapping[str, Any],
-    workers: int = 1,
+    workers: int | None = None,
     num_shards: int = 1,
     shard_index: int = 0,
     overwrite: bool = False,
@@ -491,7 +491,7 @@ def run_prep(
         attrs: pair-file attributes (dataset, preset, seed, ...).
         crop_hw: per split, the crop the Dataset applies to stored images.
         inputs: a description of the inputs for the manifest.
-        workers: processes (0 runs in this process).
+        workers: processes (0 runs in this process; None: one per CPU core).
         num_shards, shard_index: run only tasks ``i`` with ``i % num_shards == shard_index``;
             a later run with ``num_shards=1`` (the merge) finishes what is left and assembles.
         allow_skips: do not raise :class:`SkippedFramesError` when frames were skipped.
@@ -544,6 +544,8 @@ def run_prep(
         print(f"{bad}: a staged result that does not read back; its frame is redone",
               file=sys.stderr)
 
+    if workers is None:
+        workers = os.cpu_count() or 1
     mine = [t for i, t in enumerate(tasks) if i % num_shards == shard_index]
     todo = [t for t in mine if not _is_staged(staging, t)]
     if len(todo) < len(mine):

@@ -198,7 +198,7 @@ def prepare(
     preset: str = "kitti",
     sequences: Sequence[str] | None = None,
     seed: int = 0,
-    workers: int = 1,
+    workers: int | None = None,
     num_shards: int = 1,
     shard_index: int = 0,
     overwrite: bool = False,
@@ -216,7 +216,7 @@ def prepare(
         preset: a prep preset name (``kitti``, ``kitti-cpu``) with ``key=value`` overrides.
         sequences: restrict to these sequences; default all present of 00-10.
         seed: seeds the point sampling and the random transforms of every pair.
-        workers: processes (0: in this process).
+        workers: processes (0: in this process; None: one per CPU core).
         num_shards, shard_index: split the frames for an array job; merge by a rerun without.
     """
     conf = load_preset(preset, overrides)

@@ -248,7 +248,7 @@ def prepare(
     versions: Sequence[str] = ("v1.0-mini",),
     preset: str = "nuscenes",
     seed: int = 0,
-    workers: int = 1,
+    workers: int | None = None,
     num_shards: int = 1,
     shard_index: int = 0,
     overwrite: bool = False,

@@ -40,7 +40,11 @@ from ..geometry import (
     transform_points,
 )
 
+# the random ground-plane transform of every pair (prep), as the leaderboards state it
+PERTURBATION = "yaw U(-2π, 2π) about camera y; tx, tz U(-10, 10) m; ty = 0"
+
 __all__ = [
+    "PERTURBATION",
     "FORMAT_VERSION",
     "FIELDS",
     "PairWriter",

@@ -18,6 +18,10 @@ PRESET_DIR = Path(__file__).resolve().parent.parent / "configs" / "prep"
 
 @dataclass
 class PrepPreset:
+    """The defaults are the preset ``kitti``: the paper's KITTI setting (official code): 40960
+    points, 0.1 m voxels, normals r=0.6 / 30 nn, images resized by 0.5 and cropped to 160x512
+    (random in training, centred in testing)."""
+
     dataset: str = "kitti"  # kitti | nuscenes
     num_points: int = 40960
     voxel_size: float = 0.1  # metres
@@ -51,13 +55,17 @@ def preset_name(p: PrepPreset | DictConfig) -> str:
     return name
 
 
+DEFAULT_PRESET = "kitti"  # PrepPreset's own defaults (no YAML file)
+
+
 def list_presets() -> list[str]:
-    return sorted(f.stem for f in PRESET_DIR.glob("*.yaml"))
+    return sorted({DEFAULT_PRESET, *(f.stem for f in PRESET_DIR.glob("*.yaml"))})
 
 
 def load_preset(name: str, overrides: list[str] | tuple[str, ...] = ()) -> DictConfig:
-    """Load a named preset (``kitti``, ``kitti-cpu``, ``nuscenes``, ``nuscenes-cpu``, ...)."""
+    """Load a named preset (``kitti``: the defaults; ``kitti-cpu``, ``nuscenes``,
+    ``nuscenes-cpu``: YAML files in ``corri2p/configs/prep/``) with ``key=value`` overrides."""
     path = PRESET_DIR / f"{name}.yaml"
-    if not path.exists():
+    if name != DEFAULT_PRESET and not path.exists():
         raise Corri2pError(f"unknown preset {name!r}; known: {', '.join(list_presets())}")
-    return build_conf(PrepPreset, path, overrides=overrides)
+    return build_conf(PrepPreset, path if path.exists() else None, overrides=overrides)

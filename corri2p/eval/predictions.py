@@ -28,7 +28,6 @@ an :class:`~corri2p.errors.InputError` naming the field.
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,8 +38,8 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["PREDICTIONS_VERSION", "PredictionWriter", "Predictions", "read_predictions",
-           "write_predictions"]
+__all__ = ["PREDICTIONS_VERSION", "Predictions", "read_predictions", "write_predictions",
+           "test_set_fingerprint"]
 
 PREDICTIONS_VERSION = 1
 SCALARS = {"valid": np.bool_, "time_net_s": np.float64, "time_solver_s": np.float64,
@@ -63,26 +62,23 @@ class Predictions:
         return {p: i for i, p in enumerate(self.pair_id)}
 
 
-class PredictionWriter:
-    """Append per-pair predictions; the file appears under its name only on :meth:`close`."""
+def test_set_fingerprint(test_file: str | Path) -> str:
+    """The identity of a test set: sha256 (hex) of its pair ids, each followed by a newline
+    (UTF-8), then its frozen poses ``T_cam_pc`` as little-endian float64 in C order. A
+    predictions file carries it as the ``test_set`` attribute (docs/FORMAT.md computes it with
+    plain h5py); a file of another test set (other pairs or other poses) has another one."""
+    import hashlib
 
-    def __init__(self, path: str | Path, attrs: Mapping[str, Any],
-                 img_overlap_hw: tuple[int, int] | None = None):
-        self.path = Path(path)
-        self.tmp = self.path.with_name(self.path.name + ".partial")
-        self.attrs = dict(attrs)
-        self.rows: list[dict[str, Any]] = []
-        self.img_overlap_hw = img_overlap_hw
-
-    def append(self, row: Mapping[str, Any]) -> None:
-        if "pair_id" not in row or "T_est" not in row:
-            raise KeyError("a prediction needs pair_id and T_est")
-        self.rows.append(dict(row))
-
-    def close(self) -> Path:
-        write_predictions(self.tmp, self.rows, self.attrs)
-        os.replace(self.tmp, self.path)
-        return self.path
+    test_file = Path(test_file)
+    try:
+        with h5py.File(test_file, "r") as t:
+            ids = [s.decode() if isinstance(s, bytes) else str(s) for s in t["pair_id"][:]]
+            T = np.asarray(t["T_cam_pc"][:], dtype="<f8")
+    except (OSError, KeyError) as e:
+        raise InputError(test_file, f"not a readable test pair file ({e})") from None
+    h = hashlib.sha256("".join(f"{i}\n" for i in ids).encode())
+    h.update(np.ascontiguousarray(T).tobytes())
+    return h.hexdigest()
 
 
 def write_predictions(path: str | Path, rows: list[Mapping[str, Any]],

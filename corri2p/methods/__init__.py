@@ -1,31 +1,31 @@
-"""The method zoo: registered methods (a trained network by key plus an inference pipeline),
-selectable by name and group; training configs of the networks; pass one (``predict``).
+"""Methods: a family module (network, loss, validation, pipelines) per kind of method and one
+YAML config per method, discovered by name (:mod:`.config`); the training config of a method's
+network (:mod:`.networks`); pass one (:mod:`.predict`).
 
-Importing the package registers every method, the DeepI2P model (``deepi2p``) and its trainer
-method (loss and validation).
+>>> from corri2p.methods import load_methods, select  # doctest: +SKIP
+>>> [m.name for m in select(["table1"], load_methods())]  # doctest: +SKIP
+['corri2p', 'deepi2p_2d', 'deepi2p_3d', 'grid_cls_epnp']
 
->>> from corri2p.methods import select, network_train_conf, predict  # doctest: +SKIP
->>> [s.name for s in select(["table1"])]  # doctest: +SKIP
-['corri2p', 'grid_cls_epnp', 'deepi2p_3d', 'deepi2p_2d']
+Importing the package imports no family; :func:`load_family` does, by name.
 """
 
-from . import deepi2p_loss as _deepi2p_loss
-from .networks import NETWORKS, canonical_network, network_names, network_train_conf
-from .predict import load_network, predict
-from .registry import (
+from .config import (
+    GROUPS,
+    Method,
+    MethodConf,
+    NetworkConf,
     describe_methods,
-    get_method,
-    group_members,
-    list_methods,
-    register_method_spec,
+    load_family,
+    load_method,
+    load_methods,
+    method_dirs,
     select,
+    zoo_dir,
 )
-from .spec import GROUPS, MethodSpec
-from .zoo import register_zoo as _register_zoo
+from .family import Family, Pipeline
+from .networks import network_train_conf
+from .predict import load_network, predict
 
-_deepi2p_loss.register()
-_register_zoo()
-
-__all__ = ["MethodSpec", "GROUPS", "register_method_spec", "get_method", "list_methods",
-           "group_members", "select", "describe_methods", "predict", "load_network",
-           "network_train_conf", "canonical_network", "network_names", "NETWORKS"]
+__all__ = ["GROUPS", "Family", "Pipeline", "Method", "MethodConf", "NetworkConf",
+           "load_family", "load_method", "load_methods", "method_dirs", "zoo_dir", "select",
+           "describe_methods", "network_train_conf", "predict", "load_network"]

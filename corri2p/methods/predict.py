@@ -1,5 +1,13 @@
-"""Pass one for a registered method: run its network(s) on the test pairs and write a
-predictions file (``corri2p.eval.predictions``) that ``corri2p.eval.score`` scores.
+"""Pass one for a method: run its network(s) on the test pairs, its pipeline on each pair's
+outputs, and write a predictions file (``corri2p.eval.predictions``) that
+``corri2p.eval.score`` scores.
+
+The pipeline (:mod:`corri2p.methods.pipelines`) gets ``out``, the network outputs of one pair
+as numpy arrays without the batch axis (with a ``score_network``, its ``img_score`` /
+``pc_score`` replace the network's), and ``ctx``: ``pair_id``, ``image`` (H, W, 3) uint8,
+``K`` (3, 3) of that image, ``points`` (N, 3) the points the network saw, and ``oracle(stride)``
+giving the ground-truth overlap (points (N,), cells (h, w)) for the oracle sampler of Fig. 7a
+only. Its row may carry ``grid_stride`` (written as the file attribute).
 
 Points: the network sees the test pair's points subsampled to its training ``num_points``
 (``PairDataset(train=False)``, the seeded ``subsample`` draw). Predictions refer to the stored
@@ -20,7 +28,7 @@ from __future__ import annotations
 import json
 import time
 import weakref
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -31,23 +39,23 @@ from tqdm import tqdm
 
 from ..data.pairs import PairDataset
 from ..errors import Corri2pError, InputError
-from ..eval.predictions import write_predictions
+from ..eval.predictions import test_set_fingerprint, write_predictions
 from ..filehash import record_checksum
 from ..geometry import pair_seed, rng_for
 from ..losses import overlap_ground_truth
-from ..models import build_model
 from ..train.checkpoint import load_checkpoint
-from .pipelines import run_pipeline
-from .spec import MethodSpec
+from .config import Method
+from .family import Family
 
 __all__ = ["load_network", "model_stats", "predict", "subsample_index"]
 
 
-def load_network(path: str | Path, device: str | torch.device = "cpu"
+def load_network(path: str | Path, family: Family, device: str | torch.device = "cpu"
                  ) -> tuple[torch.nn.Module, dict[str, Any]]:
-    """A trained network from a run folder (``model.pt``, else ``checkpoint.pt``) or a
-    checkpoint file, in eval mode on ``device``, and its training config (a dict; ``{}``
-    when the folder has no ``conf.yaml`` and the checkpoint no ``conf``)."""
+    """A trained network of ``family`` from a run folder (``model.pt``, else
+    ``checkpoint.pt``) or a checkpoint file, in eval mode on ``device``, and its training
+    config (a dict; ``{}`` when the folder has no ``conf.yaml`` and the checkpoint no
+    ``conf``)."""
     from omegaconf import OmegaConf
 
     path = Path(path)
@@ -62,10 +70,10 @@ def load_network(path: str | Path, device: str | torch.device = "cpu"
     if "model_conf" not in ckpt or "model" not in ckpt:
         raise InputError(path, "not a corri2p checkpoint (no model / model_conf)")
     conf = conf or dict(ckpt.get("conf", {}))
-    from . import deepi2p_loss
-
-    deepi2p_loss.register()
-    model = build_model(OmegaConf.create(ckpt["model_conf"]))
+    trained_for = ckpt.get("family", conf.get("family", family.name))
+    if trained_for != family.name:
+        raise InputError(path, f"a network of family {trained_for!r}, not {family.name!r}")
+    model = family.build(OmegaConf.create(ckpt["model_conf"]))
     model.load_state_dict(ckpt["model"])
     return model.to(device).eval(), conf
 
@@ -151,16 +159,28 @@ def model_stats(model: torch.nn.Module, batch: dict, device: torch.device,
             "gflops": fc.get_total_flops() / 1e9, "peak_memory_mb": float(peak)}
 
 
-def _runs_by_key(spec: MethodSpec, runs: str | Path | Mapping[str, Any]) -> dict[str, Path]:
+def _runs_by_role(method: Method, runs: str | Path | Mapping[str, Any]) -> dict[str, Path]:
+    roles = list(method.networks())
     if isinstance(runs, Mapping):
-        missing = [k for k in spec.networks if k not in runs]
+        missing = [r for r in roles if r not in runs]
         if missing:
-            raise Corri2pError(f"method {spec.name}: no trained network for {missing}")
-        return {k: Path(runs[k]) for k in spec.networks}
-    if len(spec.networks) > 1:
-        raise Corri2pError(f"method {spec.name} needs the networks {spec.networks}: pass a "
-                           "mapping {network key: run folder}")
-    return {spec.network: Path(runs)}
+            raise Corri2pError(f"method {method.name}: no trained network for {missing}")
+        return {r: Path(runs[r]) for r in roles}
+    if len(roles) > 1:
+        raise Corri2pError(f"method {method.name} needs the networks {roles}: pass a mapping "
+                           "{role: run folder}")
+    return {"network": Path(runs)}
+
+
+def _oracle(batch: dict, image_hw: tuple[int, int]) -> Callable[[int], tuple]:
+    """``oracle(stride)``: the ground-truth overlap of the pair at that output stride."""
+
+    def oracle(stride: int) -> tuple[np.ndarray, np.ndarray]:
+        gt = overlap_ground_truth(batch["K"], batch["T_cam_pc"], batch["points"], image_hw,
+                                  stride)
+        return gt["in_image"][0].cpu().numpy(), gt["overlap"][0].cpu().numpy()
+
+    return oracle
 
 
 def _numpy_out(out: dict, b: int = 0) -> dict[str, np.ndarray]:
@@ -180,27 +200,30 @@ def _propagate(flags_seen: np.ndarray, keep: np.ndarray, stored_points: np.ndarr
     return out
 
 
-def predict(spec: MethodSpec, run_folder_or_checkpoint: str | Path | Mapping[str, Any],
-            test_file: str | Path, out_path: str | Path, device: str = "cpu",
-            max_pairs: int | None = None, seed: int = 0, num_points: int | None = None,
-            progress: bool = False) -> Path:
-    """Predict every test pair (or the first ``max_pairs``) with ``spec`` and write
+def predict(method: Method, runs: str | Path | Mapping[str, Any], test_file: str | Path,
+            out_path: str | Path, device: str = "cpu", max_pairs: int | None = None,
+            seed: int = 0, num_points: int | None = None, progress: bool = False,
+            options: Mapping[str, Any] | None = None) -> Path:
+    """Predict every test pair (or the first ``max_pairs``) with ``method`` and write
     ``out_path``.
 
     Args:
-        run_folder_or_checkpoint: the run folder or checkpoint of ``spec.network``, or a
-            mapping ``{network key: run folder or checkpoint}`` for every key of
-            ``spec.networks`` (the Score rows of Table II need two).
+        runs: the run folder or checkpoint of the method's network, or a mapping
+            ``{role: run folder or checkpoint}`` for every role of ``method.networks()``
+            (the Score rows of Table II need ``network`` and ``score_network``).
         num_points: points the network sees (default: its training ``num_points``; 0 or
             missing: every stored point).
         seed: seeds the test-point subsample, the FPS nodes, random samplers and solvers.
+        options: the pipeline's options (default ``method.options()``).
     Returns: ``out_path``.
     """
     dev = torch.device(device)
-    runs = _runs_by_key(spec, run_folder_or_checkpoint)
-    nets = {k: load_network(p, dev) for k, p in runs.items()}
-    model, train_conf = nets[spec.network]
-    score_model = nets[spec.score_network][0] if spec.score_network else None
+    paths = _runs_by_role(method, runs)
+    nets = {r: load_network(p, method.family, dev) for r, p in paths.items()}
+    model, train_conf = nets["network"]
+    score_model = nets["score_network"][0] if "score_network" in nets else None
+    opt = dict(options) if options is not None else method.options()
+    run = method.family.pipeline(method.pipeline).run
     n = num_points if num_points is not None else int(train_conf.get("num_points", 0) or 0)
     ds = PairDataset(test_file, train=False, crop_hw=model.image_hw, num_points=n or None,
                      seed=seed)
@@ -210,9 +233,9 @@ def predict(spec: MethodSpec, run_folder_or_checkpoint: str | Path | Mapping[str
     total = len(ds) if max_pairs is None else min(len(ds), int(max_pairs))
     rows: list[dict[str, Any]] = []
     stats: dict[str, float] = {}
-    grid_stride = None
+    strides: set[int] = set()
     try:
-        for i in tqdm(range(total), desc=spec.name, disable=not progress, leave=False):
+        for i in tqdm(range(total), desc=method.name, disable=not progress, leave=False):
             item = ds[i]
             pid = item["pair_id"]
             batch = {k: v[None].to(dev) for k, v in item.items() if torch.is_tensor(v)}
@@ -231,24 +254,15 @@ def predict(spec: MethodSpec, run_folder_or_checkpoint: str | Path | Mapping[str
                     out["img_score"], out["pc_score"] = s_out["img_score"], s_out["pc_score"]
             _sync(dev)
             t_net = time.perf_counter() - t0
-            o = _numpy_out(out)
             H, W = model.image_hw
             image = (item["image"].permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
             ctx: dict[str, Any] = {"pair_id": pid, "image": image,
                                    "K": item["K"].double().numpy(),
-                                   "points": item["points"].double().numpy()}
-            if "grid_logits" in o:
-                o["grid_hw"] = model.grid_hw
-                grid_stride = model.stride
-            else:
-                stride = H // o["img_score"].shape[0]
-                grid_stride = stride
-                gt = overlap_ground_truth(batch["K"], batch["T_cam_pc"], batch["points"],
-                                          (H, W), stride)
-                ctx["gt_pc_overlap"] = gt["in_image"][0].cpu().numpy()
-                ctx["gt_img_overlap"] = gt["overlap"][0].cpu().numpy()
-            row = run_pipeline(spec.pipeline, o, ctx, spec.options,
-                               rng_for(seed, pid, f"predict/{spec.name}"))
+                                   "points": item["points"].double().numpy(),
+                                   "oracle": _oracle(batch, (H, W))}
+            row = run(_numpy_out(out), ctx, opt, rng_for(seed, pid, f"predict/{method.name}"))
+            if "grid_stride" in row:
+                strides.add(int(row.pop("grid_stride")))
             stored = pf[i]["points"].astype(np.float64)
             keep = subsample_index(len(stored), len(ctx["points"]), seed, pid)
             if not np.allclose(stored[keep], ctx["points"], atol=1e-4):
@@ -261,11 +275,17 @@ def predict(spec: MethodSpec, run_folder_or_checkpoint: str | Path | Mapping[str
             rows.append({"pair_id": pid, "time_net_s": t_net, **row})
     finally:
         pf.close()
-    attrs = {"method": spec.name, "label": spec.label, "network": ",".join(spec.networks),
-             "pipeline": spec.pipeline, "options": json.dumps(spec.options, sort_keys=True),
-             "grid_stride": int(grid_stride or 4), "num_points": int(n or ds.num_points),
-             "device": _device_name(dev), "test_file": str(test_file),
-             "runs": json.dumps({k: str(p) for k, p in runs.items()}), **stats}
+    if len(strides) > 1:
+        raise Corri2pError(f"method {method.name}: its pipeline gave grid strides "
+                           f"{sorted(strides)}; one file has one grid")
+    attrs = {"method": method.name, "label": method.label, "family": method.family.name,
+             "network": ",".join(method.network_name(r) for r in paths),
+             "pipeline": method.pipeline, "options": json.dumps(opt, sort_keys=True),
+             "num_points": int(n or ds.num_points), "device": _device_name(dev),
+             "test_file": str(test_file), "test_set": test_set_fingerprint(test_file),
+             "runs": json.dumps({r: str(p) for r, p in paths.items()}), **stats}
+    if strides:
+        attrs["grid_stride"] = strides.pop()
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     tmp = out_path.with_name(out_path.name + ".partial")

@@ -1,5 +1,6 @@
-"""Structured configs of the networks (OmegaConf dataclasses). Presets live in
-``corri2p/configs/models/*.yaml``."""
+"""Structured configs of the networks (OmegaConf dataclasses). The defaults are the paper's
+KITTI setting; each family (``corri2p/methods/<family>.py``) adds its per-profile layers (the
+smaller ``cpu`` network)."""
 
 from __future__ import annotations
 

@@ -1,22 +1,24 @@
 """Training configuration (OmegaConf dataclasses) and the profile presets.
 
-``build_train_conf(method, profile, overrides)`` merges, in order: the :class:`TrainConf`
-defaults, ``corri2p/configs/models/<method>-<profile>.yaml`` (under ``model``),
-``corri2p/configs/train/<profile>.yaml`` and ``key=value`` overrides.
+``build_train_conf(family, profile, *layers, overrides)`` merges, in order: the
+:class:`TrainConf` defaults (the paper profile) with the family's model and loss configs as
+``model`` and ``loss``, ``corri2p/configs/train/<profile>.yaml`` (profiles other than
+``paper``), the family's layer for the profile, ``layers`` and ``key=value`` overrides. The
+family is anything with ``name``, ``model_conf``, ``loss_conf`` and ``profiles``
+(:class:`corri2p.methods.family.Family`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
 from ..conf import build_conf
 from ..errors import Corri2pError
-from ..losses import LossConf
-from ..models.conf import ModelConf
 
 __all__ = ["JitterConf", "ValConf", "TrainConf", "PROFILES", "preset_path", "build_train_conf"]
 
@@ -36,20 +38,23 @@ class JitterConf:
 @dataclass
 class ValConf:
     every_epochs: int = 1  # 0: never
-    max_pairs: int = 64  # 0: all test pairs
-    batch_size: int = 4
+    max_pairs: int = 256  # 0: all test pairs
+    batch_size: int = 8
     score_threshold: float = 0.9
     solver: str = "epnp_ransac_paper"  # "none" skips pose estimation
 
 
 @dataclass
 class TrainConf:
-    method: str = "corri2p"
+    """The paper profile / official code: 25 epochs, batch 24, Adam 1e-3 x0.25 every 5 epochs
+    (floor 1e-5), colour jitter, every stored point (40960)."""
+
+    family: str = "corri2p"
     profile: str = "paper"
     data: str = ""  # folder with train.h5 and test.h5
     train_file: str = "train.h5"
     test_file: str = "test.h5"
-    out: str = ""  # run folder; default outputs/train/<method>-<profile>-<conf hash>
+    out: str = ""  # run folder; default outputs/train/<family>-<profile>-<conf hash>
     num_points: int = 0  # 0: every stored point
     redraw_transform: bool = True  # a new random ground-plane transform per training item
     epochs: int = 25
@@ -68,8 +73,8 @@ class TrainConf:
     threads: int = 0  # torch CPU threads per process (0: torch default)
     jitter: JitterConf = field(default_factory=JitterConf)
     val: ValConf = field(default_factory=ValConf)
-    loss: LossConf = field(default_factory=LossConf)
-    model: ModelConf = field(default_factory=ModelConf)
+    loss: Any = None  # the family's loss config
+    model: Any = None  # the family's model config
 
 
 def preset_path(kind: str, name: str) -> Path:
@@ -77,17 +82,19 @@ def preset_path(kind: str, name: str) -> Path:
     return CONFIG_DIR / kind / f"{name}.yaml"
 
 
-def build_train_conf(method: str = "corri2p", profile: str = "paper",
-                     overrides: Iterable[str] = ()) -> DictConfig:
-    """The frozen training config of a method at a profile, with ``key=value`` overrides."""
+def build_train_conf(family: Any, profile: str = "paper", *layers: Mapping[str, Any] | None,
+                     overrides: Iterable[str] = (), where: str = "") -> DictConfig:
+    """The frozen training config of a family's network at a profile (see module doc); a bad
+    key or value raises one line naming it (prefixed with ``where``)."""
     if profile not in PROFILES:
         raise Corri2pError(f"unknown profile {profile!r}; known: {', '.join(PROFILES)}")
-    model_yaml = preset_path("models", f"{method}-{profile}")
-    if not model_yaml.is_file():
-        raise Corri2pError(f"no model preset {model_yaml.name} for method {method!r}")
-    layers = [
-        {"method": method, "profile": profile},
-        {"model": OmegaConf.load(model_yaml)},
-        preset_path("train", profile),
-    ]
-    return build_conf(TrainConf, *layers, overrides=list(overrides))
+    base = {"family": family.name, "profile": profile,
+            "model": OmegaConf.structured(family.model_conf),
+            "loss": OmegaConf.structured(family.loss_conf)}
+    preset = preset_path("train", profile)
+    try:
+        return build_conf(TrainConf, base, preset if preset.is_file() else None,
+                          family.profiles.get(profile), *layers, overrides=list(overrides))
+    except Corri2pError as e:
+        msg = str(e).removeprefix("bad configuration: ")
+        raise Corri2pError(f"{where}: {msg}" if where else msg) from None

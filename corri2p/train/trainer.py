@@ -1,4 +1,11 @@
-"""The trainer: ``train(conf) -> run folder``.
+"""The trainer: ``train(conf, family) -> run folder``.
+
+``family`` gives the network and how to train it: ``build(conf.model)``,
+``loss(out, batch, conf.loss, generator) -> (loss, parts)`` and
+``validate(model, loader, device, conf) -> dict`` (a
+:class:`corri2p.methods.family.Family`; this module does not import the methods). The model
+config needs ``image_hw`` (the crop the data loader makes); the loss's ``parts`` may hold
+``desc`` and ``det`` (logged per epoch).
 
 Adam with a step schedule ``lr_e = max(lr gamma^floor(e / step), lr_min)``; colour jitter;
 one checkpoint per epoch (``checkpoint.pt``: model, optimizer, scheduler, RNG states, history),
@@ -17,13 +24,12 @@ from __future__ import annotations
 import json
 import os
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import torch
 import torch.distributed as dist
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from torch.utils.data import DataLoader, DistributedSampler, Subset
 from tqdm import tqdm
 
@@ -31,31 +37,21 @@ from ..conf import conf_hash, conf_to_dict, save_conf
 from ..errors import Corri2pError
 from ..filehash import record_checksum
 from ..geometry import pair_seed
-from ..losses import corri2p_loss
-from ..models import build_model
 from ..settings import outputs_dir
 from .augment import color_jitter
 from .checkpoint import atomic_save, load_checkpoint, rng_state, set_rng_state, state_digest
 from .dist import cleanup_distributed, pick_device, setup_distributed
-from .validate import validate
 
-__all__ = ["train", "register_method", "METHODS", "run_folder", "load_trained", "lr_factor"]
-
-# method -> {"loss": fn(out, batch, loss_conf, generator) -> (loss, parts), "validate": fn}
-METHODS: dict[str, dict[str, Callable]] = {
-    "corri2p": {"loss": corri2p_loss, "validate": validate},
-}
+__all__ = ["train", "train_identity", "run_folder", "lr_factor", "read_log"]
 
 # keys that do not change what is trained (left out of the run hash and the resume check)
 _RUN_KEYS = ("out", "resume", "progress", "stop_after_epochs", "num_workers", "threads", "data")
 
 
-def register_method(name: str, loss: Callable, validate_fn: Callable = validate) -> None:
-    """Register a trainable method: its loss (and validation) for the model ``name``."""
-    METHODS[name] = {"loss": loss, "validate": validate_fn}
-
-
-def _identity(conf: DictConfig) -> dict:
+def train_identity(conf: DictConfig) -> dict:
+    """What a training run is: its config without the keys that do not change the weights
+    (where it runs and writes, progress, workers, threads, the data folder's path: the data's
+    content is keyed separately by whoever caches runs)."""
     d = conf_to_dict(conf)
     for k in _RUN_KEYS:
         d.pop(k, None)
@@ -63,10 +59,11 @@ def _identity(conf: DictConfig) -> dict:
 
 
 def run_folder(conf: DictConfig) -> Path:
-    """``conf.out``, or ``outputs/train/<method>-<profile>-<hash of the training identity>``."""
+    """``conf.out``, or ``outputs/train/<family>-<profile>-<hash of the training identity>``."""
     if conf.out:
         return Path(conf.out)
-    return outputs_dir() / "train" / f"{conf.method}-{conf.profile}-{conf_hash(_identity(conf))}"
+    return outputs_dir() / "train" / (f"{conf.family}-{conf.profile}-"
+                                      f"{conf_hash(train_identity(conf))}")
 
 
 def lr_factor(epoch: int, gamma: float, step: int, lr: float, lr_min: float) -> float:
@@ -105,41 +102,28 @@ def read_log(run_dir: str | Path) -> list[dict]:
         return [json.loads(line) for line in f if line.strip()]
 
 
-def load_trained(run_dir: str | Path, map_location: str = "cpu") -> torch.nn.Module:
-    """The trained model of a run folder (``model.pt``, else the last checkpoint), in eval mode."""
-    run_dir = Path(run_dir)
-    path = run_dir / "model.pt"
-    if not path.is_file():
-        path = run_dir / "checkpoint.pt"
-    if not path.is_file():
-        raise Corri2pError(f"{run_dir}: no model.pt or checkpoint.pt")
-    ckpt = load_checkpoint(path, map_location)
-    model = build_model(OmegaConf.create(ckpt["model_conf"]))
-    model.load_state_dict(ckpt["model"])
-    return model.eval()
-
-
-def train(conf: DictConfig) -> Path:
-    """Train ``conf.method`` and return its run folder (see module doc)."""
-    if conf.method not in METHODS:
-        raise Corri2pError(f"no trainer for method {conf.method!r}; known: {sorted(METHODS)}")
+def train(conf: DictConfig, family: Any) -> Path:
+    """Train the network of ``conf`` with ``family`` (see module doc); return the run
+    folder."""
+    if getattr(family, "name", None) != conf.family:
+        raise Corri2pError(f"the config is for family {conf.family!r}, not "
+                           f"{getattr(family, 'name', family)!r}")
     if conf.threads:
         torch.set_num_threads(int(conf.threads))
     local_rank = int(os.environ.get("LOCAL_RANK", "0"))
     device = pick_device(conf.device, local_rank)
     info = setup_distributed(device)
     try:
-        return _train(conf, device, info)
+        return _train(conf, family, device, info)
     finally:
         cleanup_distributed()
 
 
-def _train(conf: DictConfig, device: torch.device, info) -> Path:
-    loss_fn = METHODS[conf.method]["loss"]
-    validate_fn = METHODS[conf.method]["validate"]
+def _train(conf: DictConfig, family: Any, device: torch.device, info) -> Path:
+    loss_fn, validate_fn = family.loss, family.validate
     run_dir = run_folder(conf)
     ckpt_path = run_dir / "checkpoint.pt"
-    ident = conf_hash(_identity(conf))
+    ident = conf_hash(train_identity(conf))
 
     ckpt = None
     if ckpt_path.is_file():
@@ -155,7 +139,7 @@ def _train(conf: DictConfig, device: torch.device, info) -> Path:
         save_conf(conf, run_dir / "conf.yaml")
 
     torch.manual_seed(conf.seed)
-    model = build_model(conf.model).to(device)
+    model = family.build(conf.model).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=conf.lr)
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda e: lr_factor(e, conf.lr_gamma, conf.lr_step_epochs, conf.lr, conf.lr_min))
@@ -199,7 +183,7 @@ def _train(conf: DictConfig, device: torch.device, info) -> Path:
         net.train()
         sums = torch.zeros(3, dtype=torch.float64)
         seen, t0 = 0, time.perf_counter()
-        bar = tqdm(total=steps, desc=f"{conf.method} epoch {epoch + 1}/{conf.epochs}",
+        bar = tqdm(total=steps, desc=f"{conf.family} epoch {epoch + 1}/{conf.epochs}",
                    disable=not (info.main and conf.progress), dynamic_ncols=True, leave=False)
         for step, batch in enumerate(loader):
             if step >= steps:
@@ -213,8 +197,8 @@ def _train(conf: DictConfig, device: torch.device, info) -> Path:
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
-            sums += torch.tensor([loss.item(), float(parts["desc"]), float(parts["det"])],
-                                 dtype=torch.float64)
+            sums += torch.tensor([loss.item(), float(parts.get("desc", 0.0)),
+                                  float(parts.get("det", 0.0))], dtype=torch.float64)
             seen += batch["image"].shape[0] * info.world_size
             rate = seen / max(time.perf_counter() - t0, 1e-9)
             bar.set_postfix(loss=f"{loss.item():.4f}", sps=f"{rate:.1f}")
@@ -238,8 +222,7 @@ def _train(conf: DictConfig, device: torch.device, info) -> Path:
         last = epoch + 1 == conf.epochs
         if test_loader is not None and conf.val.every_epochs and (
                 (epoch + 1) % conf.val.every_epochs == 0 or last):
-            rec.update(validate_fn(model, test_loader, device, conf.val.score_threshold,
-                                   conf.val.solver, 0, conf.seed, conf.loss.cell_convention))
+            rec.update(validate_fn(model, test_loader, device, conf))
         history.append(rec)
         rngs = [rng_state()]
         if info.distributed:
@@ -255,7 +238,7 @@ def _train(conf: DictConfig, device: torch.device, info) -> Path:
                 f.write(json.dumps(rec) + "\n")
             msg = " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                            for k, v in rec.items())
-            tqdm.write(f"[{conf.method}] {msg}")
+            tqdm.write(f"[{conf.family}] {msg}")
         if info.distributed:
             dist.barrier()
         ran += 1
@@ -264,7 +247,8 @@ def _train(conf: DictConfig, device: torch.device, info) -> Path:
     else:
         if info.main:
             atomic_save({"model": model.state_dict(), "model_conf": conf_to_dict(conf.model),
-                         "history": history, "identity": ident}, run_dir / "model.pt")
+                         "family": conf.family, "history": history, "identity": ident},
+                        run_dir / "model.pt")
             record_checksum(run_dir / "model.pt")
     digest = {"rank": info.rank, "params": state_digest(model, params_only=True),
               "state": state_digest(model)}

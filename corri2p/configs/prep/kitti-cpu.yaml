@@ -3,9 +3,7 @@
 dataset: kitti
 num_points: 8192
 voxel_size: 0.2
-normals: true
 normal_radius: 0.8
-normal_max_nn: 30
 resize: 0.25
 crop_hw: [80, 256]
 store_hw: [88, 296]

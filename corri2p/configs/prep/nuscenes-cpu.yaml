@@ -8,10 +8,6 @@ top_crop: 100
 resize: 0.1
 crop_hw: [80, 160]
 store_hw: [80, 160]
-sweep_step: 2
-accumulate_offsets: [4, 8, 12]
-cam_max_dist: 10.0
-ego_box: [0.8, 2.7]
 min_points: 9000
 min_in_image: 1200
 label: cpu

@@ -9,9 +9,3 @@ top_crop: 100
 resize: 0.2
 crop_hw: [160, 320]
 store_hw: [160, 320]
-sweep_step: 2
-accumulate_offsets: [4, 8, 12]
-cam_max_dist: 10.0
-ego_box: [0.8, 2.7]
-min_points: 45000
-min_in_image: 6000

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from ..data.pairs import PairFile
+from ..eval.predictions import read_predictions
 from ..geometry import in_image_mask, project, scale_intrinsics, transform_points
-from .figures import finish_figure
-from .predictions import read_predictions
+from ..plotting import finish_figure
 
 __all__ = ["overlap_examples"]
 
@@ -32,7 +32,8 @@ def overlap_examples(results: Sequence, test_file: Path, out: Path, k: int = 3) 
 
     preds = {}
     for r in results:
-        if r.predictions is not None and Path(r.predictions).exists():
+        if (r.spec.source == "method" and r.predictions is not None
+                and Path(r.predictions).exists()):
             preds[r.spec.name] = (r.spec.label, read_predictions(r.predictions))
     overlap = [(n, lab, p) for n, (lab, p) in preds.items()
                if "img_overlap" in p.extra or "pc_overlap" in p.extra][:3]

@@ -1,4 +1,4 @@
-"""Shared figure plumbing for the leaderboards (matplotlib, imported lazily)."""
+"""Shared figure plumbing for the leaderboards and perf tables (matplotlib, imported lazily)."""
 
 from __future__ import annotations
 

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
 from pathlib import Path
 
@@ -15,12 +14,9 @@ import pandas as pd
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from corri2p.losses import corri2p_loss  # noqa: E402
-from corri2p.models import build_model  # noqa: E402
-from corri2p.settings import leaderboards_dir  # noqa: E402
-from corri2p.train import build_train_conf  # noqa: E402
+from ..methods import load_family
+from ..settings import leaderboards_dir
+from ..train import build_train_conf
 
 PAPER = {"size_mb": 141.07, "gflops": 30.84, "inference_ms": 13.75}
 
@@ -42,8 +38,9 @@ def random_batch(conf, batch_size: int, seed: int = 0) -> dict:
 
 
 def measure(profile: str, repeats: int, train_batch: int, train_steps: int) -> dict:
-    conf = build_train_conf("corri2p", profile)
-    model = build_model(conf.model)
+    family = load_family("corri2p")
+    conf = build_train_conf(family, profile)
+    model = family.build(conf.model)
     n_params = sum(p.numel() for p in model.parameters())
     gen = torch.Generator().manual_seed(0)
     model.eval()
@@ -64,7 +61,7 @@ def measure(profile: str, repeats: int, train_batch: int, train_steps: int) -> d
     for _ in range(train_steps + 1):
         t0 = time.perf_counter()
         out = model(batch, generator=gen)
-        loss, _ = corri2p_loss(out, batch, conf.loss, gen)
+        loss, _ = family.loss(out, batch, conf.loss, gen)
         opt.zero_grad()
         loss.backward()
         opt.step()

@@ -22,16 +22,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from corri2p.bench.harness import BenchConf, prepare_dataset  # noqa: E402
-from corri2p.data.pairs import PairFile  # noqa: E402
-from corri2p.errors import Corri2pError  # noqa: E402
-from corri2p.eval.figures import finish_figure  # noqa: E402
-from corri2p.eval.score import score_file  # noqa: E402
-from corri2p.methods import get_method, network_train_conf, predict  # noqa: E402
-from corri2p.settings import leaderboards_dir, outputs_dir  # noqa: E402
-from corri2p.train import read_log, train  # noqa: E402
+from ..data.pairs import PairFile
+from ..errors import Corri2pError
+from ..eval.score import score_file
+from ..methods import load_methods, network_train_conf, predict
+from ..plotting import finish_figure
+from ..settings import leaderboards_dir, outputs_dir
+from ..train import read_log, train
+from .harness import build_bench_conf, prepare_dataset
 
 # training keys the curve sets itself, and the files that mark a training run folder
 CURVE_KEYS = ("out", "epochs", "stop_after_epochs", "lr_step_epochs", "resume")
@@ -100,8 +98,9 @@ def run_curve(data: Path, run_dir: Path, chunk: int, epochs: int, pairs: int,
     base = [f"out={run_dir}", "progress=false", "val.every_epochs=0", f"epochs={epochs}",
             f"lr_step_epochs={epochs}", "resume=true", *overrides]
     rows, train_s = [], 0.0
+    method = load_methods()["corri2p"]
     for done in range(chunk, epochs + 1, chunk):
-        conf = network_train_conf("corri2p", "cpu", str(data),
+        conf = network_train_conf(method, "cpu", str(data),
                                   [*base, f"stop_after_epochs={chunk}"])
         with PairFile(data / conf.train_file) as f:
             n_train = len(f)
@@ -109,12 +108,12 @@ def run_curve(data: Path, run_dir: Path, chunk: int, epochs: int, pairs: int,
         if conf.max_steps_per_epoch:
             per_epoch = min(per_epoch, int(conf.max_steps_per_epoch))
         t0 = time.perf_counter()
-        run = train(conf)
+        run = train(conf, method.family)
         train_s += time.perf_counter() - t0
         log = read_log(run)
         pred = run / f"pred-{done:04d}.h5"
         pred.unlink(missing_ok=True)
-        predict(get_method("corri2p"), run, test, pred, max_pairs=pairs)
+        predict(method, run, test, pred, max_pairs=pairs)
         hw = conf.model.image_hw
         row = score_chunk(pred, test, log, int(log[-1]["epoch"]) * per_epoch,
                           (int(hw[0]) // 4, int(hw[1]) // 4))
@@ -166,7 +165,7 @@ def main(argv: list[str] | None = None) -> Path:
     p.add_argument("overrides", nargs="*", help="training key=value overrides")
     args = p.parse_args(argv)
     check_args(args.chunk, args.epochs, args.pairs, args.overrides)
-    data = args.data or prepare_dataset(BenchConf())
+    data = args.data or prepare_dataset(build_bench_conf())
     run = args.run or outputs_dir() / "perf-curve"
     df = run_curve(data, run, args.chunk, args.epochs, args.pairs, args.overrides,
                    args.overwrite)

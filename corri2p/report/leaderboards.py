@@ -1,7 +1,12 @@
-"""Leaderboards: the paper's tables (CSV + Markdown) and figures (PNG) from scored methods.
+"""Leaderboards: the paper's tables (CSV + Markdown) and figures (PNG) from the scored
+results of a leaderboard folder (:mod:`corri2p.eval.results`), never from a method's code.
 
-Every table row states its protocol (dataset, perturbation, points, image size, profile) and
-the paper's number beside ours where the paper reports one.
+``write_leaderboards(folder)`` reads ``results.json``, ``per_pair/`` and ``run.json`` and
+writes every table, figure and index. Labels, row keys and the paper's numbers of the zoo come
+from ``corri2p/report/zoo.yaml``; rows of methods outside the zoo use their own label, and
+submitted rows are marked ``[submitted]``. Every table row states its protocol (dataset,
+perturbation, points, image size, profile) and the paper's number beside ours where the paper
+reports one.
 """
 
 from __future__ import annotations
@@ -15,11 +20,14 @@ import numpy as np
 import pandas as pd
 
 from .. import jsonio
-from ..methods.spec import MethodSpec
-from .figures import finish_figure
-from .score import Scores
+from ..errors import Corri2pError
+from ..eval.results import Entry, load_entries, read_run
+from ..eval.score import Scores
+from ..plotting import finish_figure
+from ..settings import leaderboards_dir
 
-__all__ = ["MethodResult", "write_leaderboards", "write_root_index", "TABLES"]
+__all__ = ["RowSource", "MethodResult", "write_leaderboards", "write_root_index", "TABLES",
+           "zoo_display"]
 
 TABLES = {
     "table1_registration": "Table I: registration accuracy",
@@ -30,12 +38,59 @@ TABLES = {
 }
 
 
+@dataclass(frozen=True)
+class RowSource:
+    """What the tables know of a row: its name, label, groups, row keys (``table``) and the
+    paper's numbers (``paper``), the last two from zoo.yaml."""
+
+    name: str
+    label: str
+    groups: tuple[str, ...]
+    table: dict[str, Any] = field(default_factory=dict)
+    paper: dict[str, Any] = field(default_factory=dict)
+    source: str = "method"
+
+
 @dataclass
 class MethodResult:
-    spec: MethodSpec
+    spec: RowSource
     scores: Scores
     attrs: dict[str, Any] = field(default_factory=dict)  # predictions-file attributes
     predictions: Path | None = None
+
+
+def zoo_display() -> dict[str, dict[str, Any]]:
+    """``corri2p/report/zoo.yaml``: per zoo method, ``label``, ``rows`` and ``paper``."""
+    import yaml
+
+    path = Path(__file__).with_name("zoo.yaml")
+    return yaml.safe_load(path.read_text()) or {}
+
+
+def _results(entries: list[Entry], test_set: str | None) -> tuple[list[MethodResult], list[str]]:
+    """The rows of ``entries`` in the zoo's order (then the others in theirs), and a note for
+    each submission left out because it was made on another test set."""
+    zoo = zoo_display()
+    order = {name: i for i, name in enumerate(zoo)}
+    entries = sorted(entries, key=lambda e: (e.source == "submission",
+                                             order.get(e.name, len(order))))
+    out, stale = [], []
+    for e in entries:
+        if test_set and e.test_set != test_set:
+            stale.append(e.name)
+            continue
+        d = zoo.get(e.name, {}) if e.source == "method" else {}
+        label = d.get("label", e.label)
+        table = d.get("rows", {})
+        if e.source == "submission":
+            label = f"{e.label} [submitted]"
+            table = {"table5": {"pc": label, "img": label}}
+        elif not d:
+            table = {"table5": {"pc": label, "img": label}}
+        spec = RowSource(e.name, label, tuple(e.groups), table, d.get("paper", {}), e.source)
+        pred = Path(e.predictions) if e.predictions else None
+        out.append(MethodResult(spec, e.scores, e.attrs, pred))
+    return out, stale
 
 
 def _pm(mean: float, std: float) -> str:
@@ -113,7 +168,7 @@ def _table1(results: Sequence[MethodResult], protocol: dict[str, Any]) -> pd.Dat
 
 
 def _table2(results: Sequence[MethodResult], protocol: dict[str, Any]) -> pd.DataFrame:
-    def lead(s: MethodSpec) -> dict[str, Any]:
+    def lead(s: RowSource) -> dict[str, Any]:
         t = s.table.get("table2", {})
         return {"IMG": t.get("img"), "PC": t.get("pc"), "method": s.name}
 
@@ -121,10 +176,11 @@ def _table2(results: Sequence[MethodResult], protocol: dict[str, Any]) -> pd.Dat
 
 
 def _table3(results: Sequence[MethodResult], protocol: dict[str, Any]) -> pd.DataFrame:
-    def lead(s: MethodSpec) -> dict[str, Any]:
+    points = {r.spec.name: r.attrs.get("num_points") for r in results}
+
+    def lead(s: RowSource) -> dict[str, Any]:
         t = s.table.get("table3", {})
-        points = t.get("points_by_profile", {}).get(protocol["profile"], t.get("points"))
-        return {"# points": points, "kNN k": t.get("k"),
+        return {"# points": points[s.name], "kNN k": t.get("k"),
                 "paper # points": t.get("paper_points"), "method": s.name}
 
     return _accuracy_table(results, protocol, "table3", lead, sort="# points")
@@ -212,7 +268,7 @@ def _fig_registration_recall(results: Sequence[MethodResult], path: Path) -> Pat
 def _fig_matching_recall(results: Sequence[MethodResult], path: Path) -> Path | None:
     import matplotlib.pyplot as plt
 
-    from .score import TAU1, TAU1_AT, TAU2, TAU2_AT
+    from ..eval.score import TAU1, TAU1_AT, TAU2, TAU2_AT
 
     sel = [r for r in results if "fig7" in r.spec.groups and "match_r_pair" in r.scores.curves]
     if not sel:
@@ -253,19 +309,19 @@ def _fig_histograms(results: Sequence[MethodResult], path: Path) -> Path | None:
                          "RRE < 10°)", path, legend=True)
 
 
-def write_leaderboards(results: Sequence[MethodResult], out: str | Path,
-                       protocol: dict[str, Any], test_file: Path | None = None,
-                       examples: int = 3) -> list[Path]:
-    """Write every table, figure and per-pair CSV of ``results`` under ``out``.
-
-    Args:
-        protocol: ``dataset``, ``paper_key`` (kitti | nuscenes), ``perturbation``, ``points``,
-            ``image``, ``profile``.
-        test_file: the test pairs, for the example visualisations (Figs. 9-10).
-    """
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "per_pair").mkdir(exist_ok=True)
+def write_leaderboards(folder: str | Path, examples: int = 3) -> list[Path]:
+    """Write every table, figure and index of the leaderboard folder ``folder`` from its
+    scored results (see module doc); return the files written."""
+    out = Path(folder)
+    entries = load_entries(out)
+    if not entries:
+        raise Corri2pError(f"{out}: no scored results (results.json): run benchmark/run.py, or "
+                           "submit predictions with benchmark/evaluate.py --submit")
+    run = read_run(out)
+    protocol = run.get("protocol") or {}
+    if not protocol:
+        raise Corri2pError(f"{out}: no run.json with the protocol")
+    results, stale = _results(entries, run.get("test_set"))
     written: list[Path] = []
     note = (f"Protocol: {protocol['dataset']}, perturbation {protocol['perturbation']}, "
             f"image {protocol['image']}, profile `{protocol['profile']}`. "
@@ -282,18 +338,14 @@ def write_leaderboards(results: Sequence[MethodResult], out: str | Path,
                 _fig_histograms(results, out / "fig8_error_histograms.png")):
         if fig is not None:
             written.append(fig)
-    if test_file is not None:
-        from .visualize import overlap_examples
+    test_file = Path(run["test_file"]) if run.get("test_file") else None
+    if test_file is not None and test_file.is_file():
+        from .examples import overlap_examples
 
         written += overlap_examples(results, test_file, out, examples)
-    for r in results:
-        p = out / "per_pair" / f"{r.spec.name}.csv"
-        r.scores.per_pair.to_csv(p, index=False)
-        written.append(p)
-    summary = {r.spec.name: {"label": r.spec.label, **r.scores.summary} for r in results}
-    (out / "summary.json").write_text(jsonio.dumps(summary, indent=2))
-    written.append(out / "summary.json")
-    written.append(_write_index(out, written, protocol, results))
+    written.append(_write_index(out, written, protocol, results, run, stale))
+    if out.resolve().parent == leaderboards_dir().resolve():  # a folder of the suite's index
+        write_root_index(out.parent)
     return written
 
 
@@ -307,13 +359,23 @@ FIGURES = {
 
 
 def _write_index(out: Path, written: list[Path], protocol: dict[str, Any],
-                 results: Sequence[MethodResult]) -> Path:
+                 results: Sequence[MethodResult], run: dict[str, Any], stale: list[str]
+                 ) -> Path:
     names = {p.name for p in written}
     lines = [f"# Leaderboards: {protocol['dataset']} (profile `{protocol['profile']}`)", "",
              f"Protocol: perturbation {protocol['perturbation']}; image {protocol['image']}; "
              f"{protocol['points']} points per cloud. Methods: "
-             + ", ".join(f"`{r.spec.name}`" for r in results) + ".", ""]
-    skipped = protocol.get("skipped_frames") or []
+             + ", ".join(f"`{r.spec.name}`" for r in results if r.spec.source == "method")
+             + ".", ""]
+    submitted = [r for r in results if r.spec.source == "submission"]
+    if submitted:
+        lines += ["Submitted results (outside predictions files scored on this test set, "
+                  "marked `[submitted]` in the tables; [submissions.json](submissions.json)): "
+                  + ", ".join(f"{r.spec.label} (`{r.spec.name}`)" for r in submitted) + ".", ""]
+    if stale:
+        lines += [f"Left out: {', '.join(f'`{n}`' for n in stale)}, scored on another test set "
+                  "than this run's (submit them again on this one).", ""]
+    skipped = (run.get("skipped_frames") or {}).get("frames", [])
     if skipped:
         lines += [f"**{len(skipped)} frame(s) skipped by the prep** (bad input; the test set "
                   "lacks their pairs, and the next run retries them):", ""]
@@ -330,7 +392,14 @@ def _write_index(out: Path, written: list[Path], protocol: dict[str, Any],
             lines.append(f"- [{title}]({name})")
     lines += ["", "## Per pair", "",
               "One CSV per method in [per_pair/](per_pair/): RTE, RRE, geodesic RRE, success "
-              "flags, timings and overlap / matching scores of every test pair.", ""]
+              "flags, timings and overlap / matching scores of every test pair; every score in "
+              "[results.json](results.json).", ""]
+    net_over, meth_over = run.get("net_overrides") or {}, run.get("method_overrides") or {}
+    if net_over or meth_over:
+        lines += [f"## Overrides of the `{protocol['profile']}` profile", ""]
+        lines += [f"- `net.{k}`: `{jsonio.dumps(v)}`" for k, v in sorted(net_over.items())]
+        lines += [f"- `method.{k}`: `{jsonio.dumps(v)}`" for k, v in sorted(meth_over.items())]
+        lines.append("")
     path = out / "README.md"
     path.write_text("\n".join(lines))
     return path

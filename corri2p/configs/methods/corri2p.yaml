@@ -1,0 +1,4 @@
+# CorrI2P (the paper's method): Score samplers on both sides, the paper's EPnP + RANSAC.
+family: corri2p
+groups: [table1, table4, table5, fig7]
+options: {img_sampler: score, pc_sampler: score, solver: epnp_ransac_paper}

@@ -1,0 +1,212 @@
+"""The scored results of a leaderboard folder: what the reporting layer reads.
+
+A leaderboard folder (``leaderboards/<dataset>/``) holds:
+
+- ``results.json``: one entry per row source, by name: ``label``, ``source`` (``method``: a
+  method the harness ran; ``submission``: an outside predictions file), ``groups`` (which
+  tables and figures it joins), ``test_set`` (``test_set_fingerprint`` of the test file),
+  ``summary`` and ``curves`` (pass two), ``attrs`` (the predictions file's attributes),
+  ``predictions`` (its path) and ``info`` (free: networks, training steps, checksum, date);
+- ``per_pair/<name>.csv``: pass two's per-pair table of each entry;
+- ``run.json``: the harness run (protocol, test set, overrides, timings), when there was one;
+- ``submissions.json``: the record of every submission (name, checksum, date, test set).
+
+The harness replaces the ``method`` entries with those of its run and keeps the submissions;
+a submission replaces (with ``overwrite``) or adds its own entry.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .. import jsonio
+from ..errors import Corri2pError, InputError
+from ..filehash import sha256_file
+from .predictions import read_predictions, test_set_fingerprint
+from .score import Scores, score_predictions
+
+__all__ = ["Entry", "load_entries", "save_entries", "read_run", "write_run", "submit",
+           "submission_groups", "test_protocol", "SOURCES"]
+
+SOURCES = ("method", "submission")
+RESULTS = "results.json"
+SUBMISSIONS = "submissions.json"
+RUN = "run.json"
+
+
+@dataclass
+class Entry:
+    """One scored row source of a leaderboard folder (see module doc)."""
+
+    name: str
+    label: str
+    source: str
+    groups: tuple[str, ...]
+    test_set: str
+    scores: Scores
+    attrs: dict[str, Any] = field(default_factory=dict)
+    predictions: str = ""
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+def _curves_to_json(curves: dict[str, np.ndarray]) -> dict[str, Any]:
+    return {k: np.asarray(v).tolist() for k, v in curves.items()}
+
+
+def save_entries(folder: str | Path, entries: list[Entry]) -> Path:
+    """Write ``results.json`` and ``per_pair/<name>.csv`` of ``entries`` (the whole set: an
+    entry not given is dropped, with its per-pair CSV)."""
+    folder = Path(folder)
+    (folder / "per_pair").mkdir(parents=True, exist_ok=True)
+    doc: dict[str, Any] = {}
+    for e in entries:
+        if e.source not in SOURCES:
+            raise ValueError(f"{e.name}: source {e.source!r} is not one of {SOURCES}")
+        doc[e.name] = {"label": e.label, "source": e.source, "groups": list(e.groups),
+                       "test_set": e.test_set, "summary": e.scores.summary,
+                       "curves": _curves_to_json(e.scores.curves), "attrs": e.attrs,
+                       "predictions": e.predictions, "info": e.info}
+        e.scores.per_pair.to_csv(folder / "per_pair" / f"{e.name}.csv", index=False)
+    for stale in (folder / "per_pair").glob("*.csv"):
+        if stale.stem not in doc:
+            stale.unlink()
+    path = folder / RESULTS
+    tmp = path.with_name(path.name + ".partial")
+    tmp.write_text(jsonio.dumps(doc, indent=1))
+    tmp.replace(path)
+    return path
+
+
+def load_entries(folder: str | Path) -> list[Entry]:
+    """The entries of a leaderboard folder, in their order ([] when it has none)."""
+    folder = Path(folder)
+    path = folder / RESULTS
+    if not path.is_file():
+        return []
+    doc = jsonio.loads(path.read_text(), path)
+    out = []
+    for name, d in doc.items():
+        csv = folder / "per_pair" / f"{name}.csv"
+        if not csv.is_file():
+            raise InputError(csv, f"missing: {path} lists {name!r}")
+        curves = jsonio.nan_for_null(d.get("curves", {}))
+        scores = Scores(pd.read_csv(csv), jsonio.nan_for_null(d["summary"]),
+                        {k: np.asarray(v, dtype=float) for k, v in curves.items()})
+        out.append(Entry(name, d["label"], d["source"], tuple(d["groups"]), d["test_set"],
+                         scores, d.get("attrs", {}), d.get("predictions", ""),
+                         d.get("info", {})))
+    return out
+
+
+def read_run(folder: str | Path) -> dict[str, Any]:
+    """``run.json`` of a leaderboard folder ({} when absent)."""
+    path = Path(folder) / RUN
+    return jsonio.loads(path.read_text(), path) if path.is_file() else {}
+
+
+def write_run(folder: str | Path, run: dict[str, Any]) -> Path:
+    path = Path(folder) / RUN
+    path.write_text(jsonio.dumps(run, indent=2))
+    return path
+
+
+def test_protocol(test_file: str | Path, dataset: str, profile: str) -> dict[str, Any]:
+    """The protocol card of a test set: dataset, the paper's dataset key, perturbation, points
+    per cloud, image size, profile."""
+    from ..data.pairs import PERTURBATION, PairFile
+
+    with PairFile(test_file) as f:
+        attrs = f.attrs
+    return {"dataset": dataset, "paper_key": "nuscenes" if "nuscenes" in dataset else "kitti",
+            "perturbation": PERTURBATION, "points": attrs.get("num_points"),
+            "image": "x".join(str(x) for x in attrs.get("crop_hw", attrs.get("image_hw", []))),
+            "profile": profile}
+
+
+def submission_groups(fields: set[str], attrs: dict[str, Any]) -> tuple[str, ...]:
+    """The tables and figures a predictions file can join: Table I and Figs. 6 and 8 from
+    ``T_est`` alone; Table IV with per-pair timings; Table V with ``pc_overlap``; Fig. 7a with
+    the correspondence fields."""
+    groups = ["table1"]
+    if {"time_net_s", "time_solver_s"} & fields or "size_mb" in attrs:
+        groups.append("table4")
+    if "pc_overlap" in fields:
+        groups.append("table5")
+    if {"corr_point_index", "corr_uv"} <= fields:
+        groups.append("fig7")
+    return tuple(groups)
+
+
+def _slug(name: str) -> str:
+    import re
+
+    slug = re.sub(r"[^a-z0-9]+", "_", name.lower()).strip("_")
+    if not slug:
+        raise Corri2pError(f"--name {name!r}: needs at least one letter or digit")
+    return slug
+
+
+def submit(folder: str | Path, predictions: str | Path, test_file: str | Path, name: str,
+           overwrite: bool = False, reserved: tuple[str, ...] = ()) -> Entry:
+    """Score an outside predictions file on ``test_file`` and add its entry to the leaderboard
+    folder (replace one of the same name with ``overwrite``); record it in
+    ``submissions.json``.
+
+    The file must carry the ``test_set`` attribute of ``test_file``
+    (:func:`~corri2p.eval.predictions.test_set_fingerprint`): a file of another test set
+    (other pairs, other frozen poses) is refused, as is a folder whose harness run used
+    another test set. ``reserved``: names taken by methods (a submission cannot take one).
+    """
+    folder, predictions, test_file = Path(folder), Path(predictions), Path(test_file)
+    slug = _slug(name)
+    if slug in reserved:
+        raise Corri2pError(f"--name {name!r}: {slug!r} is the name of a method of the zoo; "
+                           "choose another")
+    pred = read_predictions(predictions)
+    want = test_set_fingerprint(test_file)
+    have = pred.attrs.get("test_set")
+    if have is None:
+        raise InputError(predictions, "no test_set attribute: a submission must name its test "
+                                      "set (docs/FORMAT.md shows how to compute it)")
+    if have != want:
+        raise InputError(predictions, f"made on another test set (test_set {str(have)[:12]}..., "
+                                      f"{test_file} is {want[:12]}...): predict the pairs of "
+                                      "this test file")
+    run = read_run(folder)
+    if run.get("test_set") not in (None, want):
+        raise InputError(test_file, f"is not the test set of {folder} (its run used "
+                                    f"{str(run['test_set'])[:12]}...)")
+    entries = load_entries(folder)
+    old = [e for e in entries if e.name == slug]
+    if old and old[0].source != "submission":
+        raise Corri2pError(f"--name {name!r}: {slug!r} is a method of this leaderboard")
+    if old and not overwrite:
+        raise Corri2pError(f"{folder}: a submission {slug!r} exists; pass --overwrite to "
+                           "replace it")
+    scores = score_predictions(pred, test_file)
+    fields = set(pred.extra)
+    attrs = {k: v for k, v in pred.attrs.items() if isinstance(v, (str, int, float, bool))}
+    checksum = sha256_file(predictions)
+    date = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    entry = Entry(slug, name, "submission", submission_groups(fields, attrs), want, scores,
+                  attrs, str(predictions), {"checksum": checksum, "date": date})
+    entries = [entry if e.name == slug else e for e in entries] if old else [*entries, entry]
+    folder.mkdir(parents=True, exist_ok=True)
+    save_entries(folder, entries)
+    if not run:  # a folder without a harness run: its protocol is the test file's
+        write_run(folder, {"protocol": test_protocol(test_file, folder.name, ""),
+                           "test_file": str(test_file), "test_set": want})
+    log_path = folder / SUBMISSIONS
+    log = jsonio.loads(log_path.read_text(), log_path) if log_path.is_file() else []
+    log = [r for r in log if r["name"] != slug]
+    log.append({"name": slug, "label": name, "predictions_sha256": checksum, "date": date,
+                "test_set": want, "predictions": predictions.name,
+                "groups": list(entry.groups)})
+    log_path.write_text(jsonio.dumps(log, indent=2))
+    return entry

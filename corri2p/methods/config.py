@@ -1,0 +1,266 @@
+"""Methods as configs: one YAML file per method, discovered by name.
+
+A method is ``<name>.yaml`` in ``corri2p/configs/methods/`` (the zoo) or in a folder of your
+own (``--method-dir DIR``, or the environment variable ``CORRI2P_METHOD_PATH``, folders joined
+by ``:``). Its keys (:class:`MethodConf`)::
+
+    family: corri2p            # the family module: corri2p/methods/<family>.py, or
+                               #   <family>.py beside this config (a family of your own)
+    pipeline: correspondence   # one of the family's pipelines (default: its first)
+    groups: [table1, table4]   # what --methods table1 selects and which tables show it
+    label: My method           # how tables print it (the zoo's labels: corri2p/report/zoo.yaml)
+    options: {solver: pnp_default}       # pipeline options (checked against the pipeline)
+    network:                   # the trained network: a layer over the family's training config
+      name: corri2p_desc       #   run-folder name, and the NAME of net.NAME.key=value overrides
+      train: {loss: {det_weight: 0}}     #   at every profile
+      profiles: {cpu: {num_points: 1024}}  # per profile
+    score_network: {name: corri2p}       # optional: a second network whose overlap scores
+                                         #   replace the first one's (Table II's Score rows)
+
+Methods whose networks resolve to the same training config share one training run. Every key
+is checked when the config is loaded, and every option against its pipeline (and solver), so a
+typo fails in seconds with one line naming the key and the valid ones.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import os
+import sys
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional
+
+from omegaconf import DictConfig, OmegaConf
+
+from ..conf import build_conf
+from ..errors import Corri2pError
+from .family import Family
+
+__all__ = ["GROUPS", "BUILTIN_FAMILIES", "NetworkConf", "MethodConf", "Method", "zoo_dir",
+           "method_dirs", "load_family", "load_method", "load_methods", "select",
+           "describe_methods"]
+
+GROUPS = ("table1", "table2", "table3", "table4", "table5", "fig7", "ablations", "all")
+# groups whose members are the union of other groups (besides their explicit members)
+_UNIONS = {"ablations": ("table2", "table3", "fig7")}
+BUILTIN_FAMILIES = ("corri2p", "deepi2p")
+ENV = "CORRI2P_METHOD_PATH"
+
+
+@dataclass
+class NetworkConf:
+    name: str = ""  # default: the family's name
+    train: dict[str, Any] = field(default_factory=dict)
+    profiles: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class MethodConf:
+    family: str = ""
+    pipeline: str = ""
+    groups: list[str] = field(default_factory=list)
+    label: str = ""
+    description: str = ""
+    options: dict[str, Any] = field(default_factory=dict)
+    network: NetworkConf = field(default_factory=NetworkConf)
+    score_network: Optional[NetworkConf] = None  # noqa: UP045 (OmegaConf needs Optional)
+
+
+@dataclass(frozen=True)
+class Method:
+    """A loaded method: its name (the file's stem), config, family and where both came from."""
+
+    name: str
+    conf: DictConfig
+    family: Family
+    path: Path
+    family_path: str = ""  # the family module's file, for a family outside the package
+
+    @property
+    def pipeline(self) -> str:
+        return self.conf.pipeline or self.family.default_pipeline
+
+    @property
+    def groups(self) -> tuple[str, ...]:
+        return tuple(self.conf.groups)
+
+    @property
+    def label(self) -> str:
+        return self.conf.label or self.name
+
+    def networks(self) -> dict[str, NetworkConf]:
+        """``{"network": ..., "score_network": ...}`` (the second only when set)."""
+        out = {"network": self.conf.network}
+        if self.conf.score_network is not None:
+            out["score_network"] = self.conf.score_network
+        return out
+
+    def network_name(self, role: str = "network") -> str:
+        return self.networks()[role].name or self.family.name
+
+    def options(self, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+        """The pipeline's options: its defaults, the config's ``options``, then ``overrides``;
+        every key and value checked (a typo raises naming the method and the key)."""
+        try:
+            return self.family.options(self.pipeline, dict(self.conf.options), overrides or {})
+        except Corri2pError as e:
+            raise Corri2pError(f"method {self.name} ({self.path}): {e}") from None
+
+    def ref(self) -> tuple[str, str]:
+        """What a worker process needs to load the family again (name, module file)."""
+        return self.family.name, self.family_path
+
+
+def _short(e: Exception) -> str:
+    return str(e).removeprefix("bad configuration: ")
+
+
+def zoo_dir() -> Path:
+    """The zoo's method configs: ``corri2p/configs/methods``."""
+    return Path(__file__).resolve().parents[1] / "configs" / "methods"
+
+
+def method_dirs(extra: Iterable[str | Path] = ()) -> list[Path]:
+    """The folders searched for method configs: the zoo, then ``extra``, then the folders of
+    ``$CORRI2P_METHOD_PATH``."""
+    env = [p for p in os.environ.get(ENV, "").split(os.pathsep) if p]
+    dirs = [zoo_dir(), *(Path(d) for d in extra), *(Path(d) for d in env)]
+    out: list[Path] = []
+    for d in dirs:
+        if not d.is_dir():
+            raise Corri2pError(f"{d}: no such method folder")
+        if d.resolve() not in [o.resolve() for o in out]:
+            out.append(d)
+    return out
+
+
+def load_family(name: str, module_path: str | Path = "") -> Family:
+    """The family ``name``: ``corri2p.methods.<name>`` for a built-in family, else the module
+    file ``module_path`` (imported once per process); its ``FAMILY`` attribute."""
+    if not module_path:
+        if name not in BUILTIN_FAMILIES:
+            raise Corri2pError(f"unknown family {name!r}; built in: {', '.join(BUILTIN_FAMILIES)}"
+                               f" (a family of your own is <family>.py beside its config)")
+        module = importlib.import_module(f"{__package__}.{name}")
+    else:
+        path = Path(module_path).resolve()
+        mod_name = f"corri2p_family_{name}_{abs(hash(str(path))):x}"
+        module = sys.modules.get(mod_name)
+        if module is None:
+            spec = importlib.util.spec_from_file_location(mod_name, path)
+            if spec is None or spec.loader is None:
+                raise Corri2pError(f"{path}: cannot be imported as a family module")
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[mod_name] = module
+            try:
+                spec.loader.exec_module(module)
+            except Exception:
+                del sys.modules[mod_name]
+                raise
+    family = getattr(module, "FAMILY", None)
+    if not isinstance(family, Family):
+        raise Corri2pError(f"{getattr(module, '__file__', name)}: defines no FAMILY "
+                           "(a corri2p.methods.family.Family)")
+    if family.name != name:
+        raise Corri2pError(f"{module.__file__}: FAMILY.name is {family.name!r}, not {name!r}")
+    return family
+
+
+def load_method(path: str | Path) -> Method:
+    """Load and check one method config (see module doc)."""
+    path = Path(path)
+    try:
+        raw = OmegaConf.load(path)
+    except Exception as e:  # yaml errors of several types
+        raise Corri2pError(f"{path}: not a YAML method config ({str(e).splitlines()[0]})") from e
+    try:
+        conf = build_conf(MethodConf, raw, struct=False)
+    except Corri2pError as e:
+        raise Corri2pError(f"{path}: {_short(e)}; valid keys: "
+                           f"{', '.join(OmegaConf.structured(MethodConf))}") from None
+    if not conf.family:
+        raise Corri2pError(f"{path}: no family (e.g. family: corri2p)")
+    bad = [g for g in conf.groups if g not in GROUPS or g == "all"]
+    if bad:
+        raise Corri2pError(f"{path}: groups: unknown group {bad[0]!r}; valid: "
+                           f"{', '.join(g for g in GROUPS if g != 'all')}")
+    family_path = ""
+    if conf.family not in BUILTIN_FAMILIES:
+        local = path.parent / f"{conf.family}.py"
+        if not local.is_file():
+            raise Corri2pError(f"{path}: family {conf.family!r} is neither built in "
+                               f"({', '.join(BUILTIN_FAMILIES)}) nor a module {local}")
+        family_path = str(local.resolve())
+    family = load_family(conf.family, family_path)
+    method = Method(path.stem, conf, family, path, family_path)
+    family.pipeline(method.pipeline)  # an unknown pipeline raises
+    method.options()  # every option checked now, not after training
+    for role, net in method.networks().items():
+        bad = sorted(set(net.profiles) - {"paper", "cpu"})
+        if bad:
+            raise Corri2pError(f"{path}: {role}.profiles: unknown profile {bad[0]!r}; valid: "
+                               "paper, cpu")
+    return method
+
+
+def load_methods(extra_dirs: Iterable[str | Path] = ()) -> dict[str, Method]:
+    """Every method of the zoo and of ``extra_dirs`` (and ``$CORRI2P_METHOD_PATH``), by name;
+    the zoo first, each folder's in name order. Two configs of one name raise."""
+    out: dict[str, Method] = {}
+    for d in method_dirs(extra_dirs):
+        for path in sorted(d.glob("*.yaml")):
+            if path.stem in GROUPS:
+                raise Corri2pError(f"{path}: a method cannot be named like the group "
+                                   f"{path.stem!r}")
+            if path.stem in out:
+                raise Corri2pError(f"{path}: method {path.stem!r} is also defined by "
+                                   f"{out[path.stem].path}")
+            out[path.stem] = load_method(path)
+    return out
+
+
+def _in_group(m: Method, group: str) -> bool:
+    if group == "all" or group in m.groups:
+        return True
+    return any(g in m.groups for g in _UNIONS.get(group, ()))
+
+
+def select(names_or_groups: Iterable[str], methods: dict[str, Method]) -> list[Method]:
+    """Resolve method names and group names (comma-separated entries allowed) into the
+    methods, each once, in the order first asked for; an unknown token raises."""
+    out: dict[str, Method] = {}
+    for entry in names_or_groups:
+        for token in (t.strip() for t in str(entry).split(",")):
+            if not token:
+                continue
+            if token in GROUPS:
+                found = [m for m in methods.values() if _in_group(m, token)]
+            elif token in methods:
+                found = [methods[token]]
+            else:
+                raise Corri2pError(f"unknown method {token!r}; known: {', '.join(methods)} "
+                                   f"(groups: {', '.join(GROUPS)})")
+            for m in found:
+                out.setdefault(m.name, m)
+    if not out:
+        raise Corri2pError("no method selected")
+    return list(out.values())
+
+
+def describe_methods(methods: dict[str, Method]) -> str:
+    """A table of every method: name, family / pipeline, network(s), options, groups."""
+    from tabulate import tabulate
+
+    rows = []
+    for m in methods.values():
+        o = dict(m.conf.options)
+        nets = m.network_name() + (f" (+ scores of {m.network_name('score_network')})"
+                                   if "score_network" in m.networks() else "")
+        rows.append((m.name, f"{m.family.name} / {m.pipeline}", nets,
+                     ", ".join(f"{k}={v}" for k, v in o.items()), " ".join(m.groups),
+                     "" if m.path.parent == zoo_dir() else str(m.path)))
+    return tabulate(rows, headers=("name", "family / pipeline", "network", "options",
+                                   "groups", "config (outside the zoo)"))

@@ -1,0 +1,85 @@
+"""A method family: everything a kind of method needs, in one module.
+
+A family module (``corri2p/methods/corri2p.py``, ``corri2p/methods/deepi2p.py``, or a module
+of your own beside your config, docs/ADDING_A_METHOD.md) defines one :class:`Family` named
+``FAMILY``:
+
+- the network: ``model_conf`` (a dataclass: the ``model`` section of the training config),
+  ``build(model_conf) -> nn.Module`` and ``profiles`` (per profile, a layer over the training
+  config, e.g. a smaller network at ``cpu``);
+- training: ``loss(out, batch, loss_conf, generator) -> (loss, parts)`` with ``loss_conf``
+  (the ``loss`` section) and ``validate(model, loader, device, train_conf) -> dict``;
+- inference: ``pipelines``, name -> :class:`Pipeline` (the first is the default): a function
+  ``run(out, ctx, options, rng) -> row`` (see :mod:`corri2p.methods.predict` for ``out``,
+  ``ctx`` and ``row``) with its options dataclass, and an optional ``check(options)`` that
+  raises on a bad option value before any work starts.
+
+A method is then a YAML config that names its family (:mod:`corri2p.methods.config`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+__all__ = ["Pipeline", "Family"]
+
+
+@dataclass(frozen=True)
+class Pipeline:
+    """An inference pipeline: ``run(out, ctx, options, rng) -> row`` and its options."""
+
+    run: Callable[..., dict]
+    options: type  # dataclass: every option and its default
+    check: Callable[[Any], None] | None = None  # raises Corri2pError on a bad value
+    doc: str = ""
+
+
+@dataclass(frozen=True)
+class Family:
+    """See the module doc."""
+
+    name: str
+    description: str
+    model_conf: type
+    build: Callable[[Any], Any]
+    loss: Callable[..., tuple[Any, dict]]
+    loss_conf: type
+    validate: Callable[..., dict]
+    pipelines: Mapping[str, Pipeline]
+    profiles: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+
+    @property
+    def default_pipeline(self) -> str:
+        return next(iter(self.pipelines))
+
+    def options(self, pipeline: str = "", *layers: Any) -> dict[str, Any]:
+        """The options of ``pipeline``: its defaults with ``layers`` (dicts) merged on top; a
+        key the options do not have, or a bad value, raises (one line)."""
+        from ..conf import build_conf, conf_to_dict
+        from ..errors import Corri2pError
+
+        pipe = self.pipeline(pipeline)
+        try:
+            conf = build_conf(pipe.options, *layers, struct=False)
+        except Corri2pError as e:
+            raise Corri2pError(f"options: {str(e).removeprefix('bad configuration: ')}; valid: "
+                               f"{', '.join(f.name for f in fields(pipe.options))}") from None
+        if pipe.check is not None:
+            pipe.check(conf)
+        return conf_to_dict(conf)
+
+    def run(self, pipeline: str, out: dict, ctx: dict, options: dict[str, Any] | None,
+            rng: Any) -> dict:
+        """Run ``pipeline`` on one pair's outputs with ``options`` over its defaults."""
+        return self.pipeline(pipeline).run(out, ctx, self.options(pipeline, options or {}), rng)
+
+    def pipeline(self, name: str = "") -> Pipeline:
+        from ..errors import Corri2pError
+
+        name = name or self.default_pipeline
+        if name not in self.pipelines:
+            raise Corri2pError(f"family {self.name}: unknown pipeline {name!r}; known: "
+                               f"{', '.join(self.pipelines)}")
+        return self.pipelines[name]

@@ -1,0 +1,24 @@
+"""Reporting, the top layer: the paper's tables, figures and indexes of a leaderboard folder,
+written from its scored results (:mod:`corri2p.eval.results`); it never imports a method.
+
+``run_and_report(conf)`` is the whole main job: the harness (``corri2p.bench``), then the
+tables of its folder.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from .leaderboards import TABLES, write_leaderboards, write_root_index, zoo_display
+
+__all__ = ["TABLES", "write_leaderboards", "write_root_index", "zoo_display", "run_and_report"]
+
+
+def run_and_report(conf: Any) -> Path:
+    """``run_benchmark(conf)`` then ``write_leaderboards`` of its folder; return the folder."""
+    from ..bench.harness import run_benchmark
+
+    out = run_benchmark(conf)
+    write_leaderboards(out)
+    return out

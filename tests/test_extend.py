@@ -1,0 +1,195 @@
+"""The suite is open: a method of one's own (docs/ADDING_A_METHOD.md, one module and one config
+outside the package) runs through benchmark/run.py into Table I; an outside predictions file
+(docs/FORMAT.md's plain h5py script) joins the leaderboards with --submit, and one made on
+another test set is refused."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pandas as pd
+import pytest
+
+from corri2p.data import kitti
+
+REPO = Path(__file__).resolve().parents[1]
+TINY = ["epochs=1", "max_steps_per_epoch=1", "batch_size=2", "val.every_epochs=1",
+        "val.max_pairs=2"]
+
+
+def doc_files(doc: Path) -> dict[str, str]:
+    """The fenced code blocks of a doc that name a file (```lang file=PATH), by path."""
+    text = doc.read_text()
+    return {m.group(1): m.group(2) for m in re.finditer(
+        r"^```\w+ file=(\S+)\n(.*?)^```", text, flags=re.S | re.M)}
+
+
+@pytest.fixture(scope="module")
+def tiny_data(synth_kitti_root, tmp_path_factory):
+    out = tmp_path_factory.mktemp("extend-data") / "prep"
+    kitti.prepare(synth_kitti_root, out, preset="kitti-cpu", workers=0)
+    return out
+
+
+def _run(script: str, *args: str) -> subprocess.CompletedProcess:
+    """``python benchmark/<script> args`` in this process (as its CLI: exit code, stdout and
+    stderr captured)."""
+    import contextlib
+    import importlib
+    import io
+
+    sys.path.insert(0, str(REPO / "benchmark"))
+    try:
+        module = importlib.import_module(Path(script).stem)
+    finally:
+        sys.path.pop(0)
+    out, err, code = io.StringIO(), io.StringIO(), 0
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            module.main(list(args))
+        except SystemExit as e:
+            code = int(e.code or 0)
+    return subprocess.CompletedProcess(script, code, out.getvalue(), err.getvalue())
+
+
+@pytest.fixture(scope="module")
+def with_my_method(tiny_data, tmp_path_factory):
+    """The doc's two files written as a contributor would, run with one zoo method."""
+    tmp = tmp_path_factory.mktemp("extend")
+    files = doc_files(REPO / "docs" / "ADDING_A_METHOD.md")
+    assert sorted(files) == ["mymethods/frustum_mlp.py", "mymethods/frustum_mlp_2d.yaml"]
+    for rel, text in files.items():
+        (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp / rel).write_text(text)
+    assert sorted(p.name for p in (tmp / "mymethods").iterdir()) == [
+        "frustum_mlp.py", "frustum_mlp_2d.yaml"]  # what the contributor wrote: two files
+    lb = tmp / "lb"
+    proc = _run("benchmark/run.py", "--method-dir", str(tmp / "mymethods"), "--methods",
+                "frustum_mlp_2d", "corri2p", "--data", str(tiny_data), "--outputs",
+                str(tmp / "outputs"), "--leaderboards", str(lb), "jobs=1",
+                *[f"net.frustum_mlp.{o}" for o in TINY], *[f"net.corri2p.{o}" for o in TINY])
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return tmp, lb
+
+
+def test_own_method_reaches_table1(with_my_method):
+    tmp, lb = with_my_method
+    t1 = pd.read_csv(lb / "table1_registration.csv")
+    assert list(t1["method"]) == ["CorrI2P", "Frustum MLP (mine)"]
+    mine = t1[t1["method"] == "Frustum MLP (mine)"].iloc[0]
+    assert mine["pairs"] == 6 and isinstance(mine["paper RTE (m)"], float)  # no paper number
+    assert "Frustum MLP (mine)" in (lb / "table1_registration.md").read_text()
+    assert len(pd.read_csv(lb / "per_pair" / "frustum_mlp_2d.csv")) == 6
+    results = json.loads((lb / "results.json").read_text())
+    assert results["frustum_mlp_2d"]["source"] == "method"
+    assert results["frustum_mlp_2d"]["groups"] == ["table1"]
+    # its network was trained by the family's loss, validated by its validate
+    log = next((tmp / "outputs").glob("*/cpu/networks/frustum_mlp-*/log.jsonl"))
+    rec = json.loads(log.read_text().splitlines()[-1])
+    assert rec["desc"] > 0 and "pc_f2" in rec  # NaN while the untrained net predicts none
+    listing = _run("benchmark/run.py", "--method-dir", str(tmp / "mymethods"),
+                   "--list-methods")
+    assert listing.returncode == 0 and "frustum_mlp_2d" in listing.stdout
+    assert "frustum_mlp / frustum" in listing.stdout
+
+
+def test_own_method_typo_fails_before_training(with_my_method, tiny_data):
+    tmp, _ = with_my_method
+    bad = tmp / "bad"
+    bad.mkdir()
+    (bad / "frustum_mlp.py").write_text((tmp / "mymethods" / "frustum_mlp.py").read_text())
+    (bad / "frustum_mlp_2d.yaml").write_text(
+        "family: frustum_mlp\ngroups: [table1]\noptions: {treshold: 0.5}\n")
+    proc = _run("benchmark/run.py", "--method-dir", str(bad), "--methods", "frustum_mlp_2d",
+                "--data", str(tiny_data), "--outputs", str(tmp / "bad-out"))
+    assert proc.returncode == 2 and "treshold" in proc.stderr and "threshold" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    (bad / "frustum_mlp_2d.yaml").write_text(
+        "family: frustum_mlp\nnetwork: {train: {width: 32}}\n")
+    proc = _run("benchmark/run.py", "--method-dir", str(bad), "--methods", "frustum_mlp_2d",
+                "--data", str(tiny_data), "--outputs", str(tmp / "bad-out"))
+    assert proc.returncode == 2 and "Key 'width' not in 'TrainConf'" in proc.stderr
+    assert not (tmp / "bad-out").exists()  # nothing trained
+
+
+def _plain_h5py_predictions(test_file: Path, out: Path) -> Path:
+    """docs/FORMAT.md's script, run with torch, open3d and corri2p unimportable."""
+    code = doc_files(REPO / "docs" / "FORMAT.md")["write_predictions.py"]
+    code = re.sub(r'^TEST = .*$', f"TEST = {str(test_file)!r}", code, flags=re.M)
+    code = re.sub(r'^OUT = .*$', f"OUT = {str(out)!r}", code, flags=re.M)
+    guard = "import sys\nsys.modules.update(torch=None, open3d=None, corri2p=None)\n"
+    proc = subprocess.run([sys.executable, "-c", guard + code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def test_submitted_predictions_join_the_leaderboard(with_my_method, tiny_data, tmp_path):
+    _, lb = with_my_method
+    mine = _plain_h5py_predictions(tiny_data / "test.h5", tmp_path / "mine.h5")
+    submit = ["benchmark/evaluate.py", "--predictions", str(mine), "--data", str(tiny_data),
+              "--submit", str(lb)]
+    proc = _run(*submit, "--name", "Identity baseline")
+    assert proc.returncode == 0, proc.stderr
+    t1 = pd.read_csv(lb / "table1_registration.csv")
+    assert "Identity baseline [submitted]" in list(t1["method"])
+    assert len(t1) == 3  # beside the two methods of the run
+    log = json.loads((lb / "submissions.json").read_text())
+    assert [r["name"] for r in log] == ["identity_baseline"]
+    from corri2p.eval.predictions import test_set_fingerprint
+    from corri2p.filehash import sha256_file
+
+    assert log[0]["predictions_sha256"] == sha256_file(mine)
+    assert log[0]["test_set"] == test_set_fingerprint(tiny_data / "test.h5")
+    assert log[0]["groups"] == ["table1"] and log[0]["date"]
+    assert "Identity baseline [submitted]" in (lb / "README.md").read_text()
+    t5 = pd.read_csv(lb / "table5_overlap.csv")
+    assert not t5["method"].str.contains("Identity").any()  # no overlap fields, no Table V
+
+    # the same name again needs --overwrite; a zoo method's name is taken
+    again = _run(*submit, "--name", "Identity baseline")
+    assert again.returncode == 2 and "--overwrite" in again.stderr
+    assert _run(*submit, "--name", "Identity baseline", "--overwrite").returncode == 0
+    taken = _run(*submit, "--name", "CorrI2P")
+    assert taken.returncode == 2 and "zoo" in taken.stderr
+
+    # a file made on another test set: other frozen poses under the same pair ids
+    other = tmp_path / "other.h5"
+    with h5py.File(tiny_data / "test.h5") as t, h5py.File(tmp_path / "other-test.h5", "w") as o:
+        for k in t:
+            t.copy(k, o)
+        o["T_cam_pc"][0, 0, 3] += 1.0
+    _plain_h5py_predictions(tmp_path / "other-test.h5", other)
+    refused = _run(*[a if a != str(mine) else str(other) for a in submit], "--name", "Other")
+    assert refused.returncode == 2 and "another test set" in refused.stderr
+    assert len(refused.stderr.strip().splitlines()) == 1
+    with h5py.File(other, "a") as h:
+        del h.attrs["test_set"]
+    refused = _run(*[a if a != str(mine) else str(other) for a in submit], "--name", "Other")
+    assert refused.returncode == 2 and "no test_set attribute" in refused.stderr
+    assert len(pd.read_csv(lb / "table1_registration.csv")) == 3
+
+
+def test_a_rerun_keeps_the_submissions(with_my_method, tiny_data, tmp_path):
+    tmp, lb = with_my_method
+    mine = _plain_h5py_predictions(tiny_data / "test.h5", tmp_path / "mine.h5")
+    _run("benchmark/evaluate.py", "--predictions", str(mine), "--data", str(tiny_data),
+         "--submit", str(lb), "--name", "Kept", "--overwrite")
+    cached = {p: p.stat().st_mtime_ns for p in (tmp / "outputs").rglob("*")
+              if p.name in ("model.pt", "predictions.h5")}
+    proc = _run("benchmark/run.py", "--method-dir", str(tmp / "mymethods"), "--methods",
+                "frustum_mlp_2d", "corri2p", "--data", str(tiny_data), "--outputs",
+                str(tmp / "outputs"), "--leaderboards", str(lb), "jobs=1",
+                *[f"net.frustum_mlp.{o}" for o in TINY], *[f"net.corri2p.{o}" for o in TINY])
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "Kept [submitted]" in list(pd.read_csv(lb / "table1_registration.csv")["method"])
+    # the rerun reused the trained networks and predictions, the outside family's included
+    assert len(cached) == 4
+    assert {p: p.stat().st_mtime_ns for p in cached} == cached
+    assert np.isfinite(json.loads((lb / "results.json").read_text())["kept"]["summary"]
+                       ["all_pairs"]["rre_mean"])
