@@ -203,10 +203,13 @@ def test_skipped_frames_are_stated_in_the_card_and_run_json(tiny_data, first_run
 
 
 def test_damaged_caches_are_made_again(first_run, tiny_data, capsys):
-    tmp, _ = first_run
+    tmp, lb = first_run
     root = tmp / "outputs" / "synth-kitti" / "cpu"
-    model = next(root.glob("networks/corri2p-*/model.pt"))
-    pred = next(root.glob("methods/grid_cls_epnp-*/predictions.h5"))
+    run_benchmark(_conf(tiny_data, tmp))  # (all cached) the folders of this very config:
+    results = json.loads((lb / "results.json").read_text())
+    model = root / "networks" / results["corri2p"]["info"]["networks"]["network"] / "model.pt"
+    pred = Path(results["grid_cls_epnp"]["predictions"])  # relative to the working directory
+    capsys.readouterr()
     model.write_bytes(model.read_bytes()[:-10])  # truncated
     data = bytearray(pred.read_bytes())
     data[len(data) // 2] ^= 0x01  # one flipped bit
