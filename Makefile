@@ -8,8 +8,11 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 APT_PACKAGES := libusb-1.0-0 libgomp1
+# the browser test of the leaderboard page (tests/test_report.py); it skips, saying why, only
+# where these cannot be installed
+BROWSER_PACKAGES := chromium chromium-driver
 
-.PHONY: all install system-deps test test-slow bench bench-long lint lock clean-bench help
+.PHONY: all install system-deps browser-deps test test-slow bench bench-long lint lock clean-bench help
 
 all: help
 
@@ -26,6 +29,14 @@ system-deps:
 	if [ -n "$$missing" ]; then \
 	  echo "installing system packages:$$missing"; \
 	  $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq $$missing; \
+	fi
+
+browser-deps:
+	@missing=""; for p in $(BROWSER_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing system packages:$$missing"; \
+	  ( $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq --no-install-recommends $$missing ) \
+	    || echo "warning: could not install$$missing; the browser test will be skipped"; \
 	fi
 
 LOCK   := requirements.lock
@@ -57,7 +68,7 @@ install: $(STAMP)
 
 # The fast suite (every module; the long learning, end-to-end and cross-process checks are
 # marked slow and run by `make test-slow`, which .ci/run runs after it).
-test: install
+test: install browser-deps
 	$(PY) -m pytest -m "not slow"
 
 test-slow: install

@@ -53,11 +53,12 @@ def test_every_table_and_figure(first_run):
         assert (lb / f"{fig}.png").stat().st_size > 1000
     t1 = pd.read_csv(lb / "table1_registration.csv")
     assert list(t1["method"]) == ["CorrI2P", "Grid Cls. + EPnP"]
-    for col in ("RTE succ. (m)", "RRE succ. (deg)", "succ. rate (5 m, 10°)", "RTE all (m)",
-                "RRE all (deg)", "acc. (2 m, 5°)", "RRE geodesic all (deg)", "paper RTE (m)",
-                "paper RRE (deg)", "dataset", "perturbation", "points", "image", "profile"):
+    for col in ("RTE succ. mean (m)", "RRE succ. std (deg)", "succ. rate (5 m, 10°)",
+                "RTE all mean (m)", "RRE all std (deg)", "acc. (2 m, 5°)",
+                "RRE geodesic all mean (deg)", "paper RTE mean (m)", "paper RRE std (deg)",
+                "dataset", "perturbation", "points", "image", "profile"):
         assert col in t1.columns, col
-    assert set(t1["paper RTE (m)"]) == {"0.74 ± 0.65", "1.07 ± 0.61"}
+    assert set(t1["paper RTE mean (m)"]) == {0.74, 1.07}
     assert (t1["pairs"] == 6).all()
     t4 = pd.read_csv(lb / "table4_efficiency.csv")
     assert (t4["network size (MB)"] > 0).all() and (t4["FLOPs (G)"] > 0).all()

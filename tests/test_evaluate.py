@@ -135,5 +135,7 @@ def test_density_table_rows_state_the_point_count(test_file, tmp_path):
     assert list(t3["# points"]) == [1024, 2048, 4096, 8192]
     assert list(t3["paper # points"]) == [5120, 10240, 20480, 40960]
     assert list(t3["kNN k"]) == [8, 8, 16, 32]
-    assert set(t3["paper RTE (m)"]) == {"1.19 ± 0.87", "1.08 ± 0.83", "0.93 ± 0.77",
-                                        "0.74 ± 0.65"}
+    assert list(t3["paper RTE mean (m)"]) == [1.19, 1.08, 0.93, 0.74]
+    assert list(t3["paper RRE std (deg)"]) == [1.91, 1.91, 1.77, 1.64]
+    md = (lb / "table3_density.md").read_text()
+    assert "| 1024 (5120)" in md and "1.19 ± 0.87" in md

@@ -7,7 +7,7 @@ A leaderboard folder (``leaderboards/<dataset>/``) holds:
   tables and figures it joins), ``test_set`` (``test_set_fingerprint`` of the test file),
   ``summary`` and ``curves`` (pass two), ``attrs`` (the predictions file's attributes),
   ``predictions`` (its path) and ``info`` (free: networks, training steps, checksum, date);
-- ``per_pair/<name>.csv``: pass two's per-pair table of each entry;
+- ``per_pair/<name>.csv``: pass two's per-pair table of each entry (6 significant digits);
 - ``run.json``: the harness run (protocol, test set, overrides, timings), when there was one;
 - ``submissions.json``: the record of every submission (name, checksum, date, test set).
 
@@ -72,7 +72,8 @@ def save_entries(folder: str | Path, entries: list[Entry]) -> Path:
                        "test_set": e.test_set, "summary": e.scores.summary,
                        "curves": _curves_to_json(e.scores.curves), "attrs": e.attrs,
                        "predictions": e.predictions, "info": e.info}
-        e.scores.per_pair.to_csv(folder / "per_pair" / f"{e.name}.csv", index=False)
+        e.scores.per_pair.to_csv(folder / "per_pair" / f"{e.name}.csv", index=False,
+                                 float_format="%.6g")
     for stale in (folder / "per_pair").glob("*.csv"):
         if stale.stem not in doc:
             stale.unlink()

@@ -10,9 +10,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from .leaderboards import TABLES, write_leaderboards, write_root_index, zoo_display
+from .leaderboards import publish, write_leaderboards, write_root_index
+from .rows import zoo_display
+from .tables import TABLES
 
-__all__ = ["TABLES", "write_leaderboards", "write_root_index", "zoo_display", "run_and_report"]
+__all__ = ["TABLES", "write_leaderboards", "write_root_index", "publish", "zoo_display",
+           "run_and_report"]
 
 
 def run_and_report(conf: Any) -> Path:

@@ -1,0 +1,187 @@
+"""The leaderboard page, ``leaderboards/index.html``: every leaderboard folder's protocol card,
+tables (sortable by any column) and figures, with submitted results marked.
+
+One HTML file with its style and script inline: no server, nothing fetched from the network, no
+framework. The figures are the PNGs beside it, referenced by relative path (embedding them
+would make the page several MB). A folder without scored results (``results.json``: made by an
+older version of the suite) shows its Markdown tables' CSVs as they are.
+"""
+
+from __future__ import annotations
+
+import html
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from .. import jsonio
+from ..eval.results import load_entries, read_run
+from .figures import FIGURES
+from .rows import rows_of
+from .tables import TABLES, build_tables, card
+
+__all__ = ["write_page", "PAGE"]
+
+PAGE = "index.html"
+
+_STYLE = """
+body { font: 14px/1.45 system-ui, sans-serif; margin: 0 auto; max-width: 1280px;
+       padding: 0 24px 48px; color: #1b1f24; }
+h1 { margin: 24px 0 4px; } h2 { margin-top: 40px; border-bottom: 2px solid #d0d7de; }
+h3 { margin: 28px 0 6px; }
+nav a { margin-right: 14px; }
+.card { background: #f6f8fa; border: 1px solid #d0d7de; border-radius: 6px;
+        padding: 8px 12px; }
+.note { color: #57606a; font-size: 12.5px; max-width: 1000px; }
+table.lb { border-collapse: collapse; margin: 6px 0; }
+table.lb th, table.lb td { border: 1px solid #d0d7de; padding: 3px 8px; white-space: nowrap; }
+table.lb th { background: #eaeef2; cursor: pointer; user-select: none; }
+table.lb th[aria-sort=ascending]::after { content: " \\25B2"; }
+table.lb th[aria-sort=descending]::after { content: " \\25BC"; }
+table.lb td.num { text-align: right; font-variant-numeric: tabular-nums; }
+tr.submitted td { background: #fff8c5; }
+figure { margin: 12px 0; } figure img { max-width: 100%; border: 1px solid #d0d7de; }
+figcaption { color: #57606a; font-size: 12.5px; }
+"""
+
+# sort by the first number of a cell ("33.1 %", "2.53 ± 0.41", "12 / 160"), "> 1000" above
+# every number, empty and "n/a" last; text cells alphabetically
+_SCRIPT = """
+function cellKey(text) {
+  const t = text.trim();
+  if (t === '' || t === 'n/a') return null;
+  if (t.startsWith('>')) return Infinity;
+  const m = t.match(/^-?\\d+(\\.\\d+)?/);
+  return m ? parseFloat(m[0]) : t.toLowerCase();
+}
+function sortTable(th) {
+  const table = th.closest('table');
+  const col = Array.from(th.parentNode.children).indexOf(th);
+  const asc = th.getAttribute('aria-sort') !== 'ascending';
+  table.querySelectorAll('th').forEach(h => h.removeAttribute('aria-sort'));
+  th.setAttribute('aria-sort', asc ? 'ascending' : 'descending');
+  const body = table.tBodies[0];
+  const rows = Array.from(body.rows);
+  rows.sort((a, b) => {
+    const x = cellKey(a.cells[col].textContent), y = cellKey(b.cells[col].textContent);
+    if (x === null && y === null) return 0;
+    if (x === null) return 1;
+    if (y === null) return -1;
+    const c = (typeof x === typeof y) ? (x < y ? -1 : x > y ? 1 : 0)
+                                      : (typeof x === 'number' ? -1 : 1);
+    return asc ? c : -c;
+  });
+  rows.forEach(r => body.appendChild(r));
+}
+document.querySelectorAll('table.lb th').forEach(th =>
+  th.addEventListener('click', () => sortTable(th)));
+"""
+
+
+def _e(x: Any) -> str:
+    return html.escape(str(x))
+
+
+def _table_html(df: pd.DataFrame, table_id: str, submitted: list[bool] | None = None) -> str:
+    head = "".join(f"<th>{_e(c)}</th>" for c in df.columns)
+    rows = []
+    for i, (_, row) in enumerate(df.iterrows()):
+        cls = ' class="submitted"' if submitted and submitted[i] else ""
+        cells = []
+        for v in row:
+            text = "" if v is None or (isinstance(v, float) and pd.isna(v)) else str(v)
+            num = text[:1].isdigit() or text[:2] in ("> ", "n/") or text[:1] == "-"
+            cells.append(f'<td{" class=num" if num else ""}>{_e(text)}</td>')
+        rows.append(f"<tr{cls}>{''.join(cells)}</tr>")
+    return (f'<table class="lb" id="{_e(table_id)}"><thead><tr>{head}</tr></thead>'
+            f"<tbody>{''.join(rows)}</tbody></table>")
+
+
+def _inline_md(text: str) -> str:
+    """The bits of Markdown the notes use: `code` and **bold**, escaped."""
+    import re
+
+    out = _e(text)
+    out = re.sub(r"`([^`]+)`", r"<code>\1</code>", out)
+    return re.sub(r"\*\*([^*]+)\*\*", r"<b>\1</b>", out)
+
+
+def _folder_section(folder: Path, root: Path) -> str:
+    name = folder.name
+    parts = [f'<h2 id="{_e(name)}">{_e(name)}</h2>']
+    run = read_run(folder)
+    entries = load_entries(folder)
+    if not entries or not run.get("protocol"):
+        parts.append('<p class="card">Made by an older version of the suite (no '
+                     f'<code>results.json</code>): its tables as written, from '
+                     f'<a href="{_e(name)}/README.md">{_e(name)}/README.md</a>.</p>')
+        for tname, title in TABLES.items():
+            csv = folder / f"{tname}.csv"
+            if csv.is_file():
+                df = pd.read_csv(csv)
+                parts += [f"<h3>{_e(title)}</h3>", _table_html(df, f"{name}-{tname}")]
+    else:
+        protocol = run["protocol"]
+        results, stale = rows_of(entries, run.get("test_set"))
+        methods = [r for r in results if r.spec.source == "method"]
+        submitted = [r for r in results if r.spec.source == "submission"]
+        skipped = (run.get("skipped_frames") or {}).get("frames", [])
+        info = [_inline_md(card(protocol)),
+                f"Methods run: {len(methods)}; test pairs: "
+                f"{results[0].scores.summary['n_pairs'] if results else 0}; skipped frames: "
+                f"{len(skipped)}."]
+        if submitted:
+            info.append("Submitted (outside predictions, highlighted): "
+                        + ", ".join(_e(r.spec.label) for r in submitted) + ".")
+        if stale:
+            info.append("Left out (made on another test set): " + ", ".join(map(_e, stale)))
+        over = {**{f"net.{k}": v for k, v in (run.get("net_overrides") or {}).items()},
+                **{f"method.{k}": v for k, v in (run.get("method_overrides") or {}).items()}}
+        if over:
+            info.append("Overrides of the profile: " + "; ".join(
+                f"<code>{_e(k)}</code> {_e(jsonio.dumps(v))}" for k, v in sorted(over.items())))
+        parts.append('<div class="card">' + "<br>".join(info) + "</div>")
+        for table in build_tables(results, protocol):
+            if not len(table.md):
+                continue
+            marks = list(table.csv["source"] == "submission") if "source" in table.csv else None
+            parts += [f"<h3>{_e(TABLES[table.name])}</h3>",
+                      _table_html(table.md, f"{name}-{table.name}", marks),
+                      f'<p class="note">{_inline_md(table.note)} All columns: '
+                      f'<a href="{_e(name)}/{table.name}.csv">{table.name}.csv</a>.</p>']
+    for fig, title in FIGURES.items():
+        if (folder / fig).is_file():
+            src = (folder / fig).relative_to(root).as_posix()
+            parts.append(f'<figure><img src="{_e(src)}" alt="{_e(title)}">'
+                         f"<figcaption>{_e(title)}</figcaption></figure>")
+    return "\n".join(parts)
+
+
+def write_page(root: str | Path) -> Path:
+    """Write ``root/index.html`` for every leaderboard folder under ``root`` (a folder with a
+    README.md; ``perf`` is left out)."""
+    root = Path(root)
+    folders = [d for d in sorted(root.iterdir())
+               if d.is_dir() and d.name != "perf" and (d / "README.md").is_file()]
+    nav = " ".join(f'<a href="#{_e(d.name)}">{_e(d.name)}</a>' for d in folders)
+    body = "\n".join(_folder_section(d, root) for d in folders)
+    text = f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<title>corri2p leaderboards</title>
+<style>{_STYLE}</style></head>
+<body>
+<h1>corri2p leaderboards</h1>
+<p class="note">The CorrI2P paper's tables and figures on every leaderboard of this suite,
+written by <code>benchmark/run.py</code> from the scored results; click a column header to sort.
+Highlighted rows are outside results submitted with
+<code>benchmark/evaluate.py --submit</code>.</p>
+<nav>{nav}</nav>
+{body}
+<script>{_SCRIPT}</script>
+</body></html>
+"""
+    path = root / PAGE
+    path.write_text(text)
+    return path

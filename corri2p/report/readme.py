@@ -1,0 +1,80 @@
+"""The README's results block, generated from the leaderboards: never typed by hand.
+
+The block sits between the markers :data:`BEGIN` and :data:`END` in ``README.md``; the harness
+rewrites it whenever it writes a leaderboard of the suite's own folder, and
+``tests/test_report.py`` fails when the committed README differs from what the committed
+leaderboards give.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..eval.results import load_entries, read_run
+from .rows import rows_of
+from .tables import fmt_num, fmt_pct
+
+__all__ = ["BEGIN", "END", "results_block", "update_readme"]
+
+BEGIN = "<!-- results:begin (generated from leaderboards/ by benchmark/run.py; do not edit) -->"
+END = "<!-- results:end -->"
+
+
+def _folder_block(folder: Path, rel: str) -> list[str]:
+    run = read_run(folder)
+    entries = load_entries(folder)
+    protocol = run.get("protocol") or {}
+    results, _ = rows_of(entries, run.get("test_set"))
+    rows = [r for r in results if "table1" in r.spec.groups]
+    if not rows:
+        return []
+    n_pairs = rows[0].scores.summary["n_pairs"]
+    lines = [f"**[{folder.name}]({rel}/README.md)** (Table I; {n_pairs} test pairs, image "
+             f"{protocol.get('image')}, profile `{protocol.get('profile')}`):", "",
+             "| method | succ. (5 m, 10°) | acc. (2 m, 5°) | RTE / RRE succ. | "
+             "median RTE / RRE all |", "|---|---|---|---|---|"]
+    for r in rows:
+        s = r.scores.summary
+        p, a = s["paper"], s["all_pairs"]
+        succ = (f"{fmt_num(p['rte_mean'])} m / {fmt_num(p['rre_mean'])}°"
+                if p["success_rate"] > 0 else "n/a")
+        lines.append(f"| {r.spec.label} | {fmt_pct(p['success_rate'])} | "
+                     f"{fmt_pct(a['accuracy'])} | {succ} | {fmt_num(s['rte_median'])} m / "
+                     f"{fmt_num(s['rre_median'])}° |")
+    return lines + [""]
+
+
+def results_block(root: str | Path) -> str:
+    """The block's text (markers included) from every leaderboard folder under ``root`` with
+    scored results, in name order; folders made by older versions are listed by name."""
+    root = Path(root)
+    lines = [BEGIN, ""]
+    older = []
+    for d in sorted(p for p in root.iterdir() if p.is_dir() and p.name != "perf"):
+        if not (d / "README.md").is_file():
+            continue
+        part = _folder_block(d, f"{root.name}/{d.name}")
+        if part:
+            lines += part
+        else:
+            older.append(d.name)
+    if older:
+        lines += ["Made by an older version of the suite (their own cards and tables): "
+                  + ", ".join(f"[{n}]({root.name}/{n}/README.md)" for n in older) + ".", ""]
+    lines += [f"Every table and figure: [{root.name}/index.html]({root.name}/index.html).", "",
+              END]
+    return "\n".join(lines)
+
+
+def update_readme(readme: str | Path, root: str | Path) -> bool:
+    """Rewrite the block of ``readme`` (if it has the markers); True when it changed."""
+    readme = Path(readme)
+    text = readme.read_text()
+    if BEGIN not in text or END not in text:
+        return False
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    new = head + results_block(root) + tail
+    if new != text:
+        readme.write_text(new)
+    return new != text
