@@ -118,7 +118,7 @@ def _folder_section(folder: Path, root: Path) -> str:
                      f'<a href="{_e(name)}/README.md">{_e(name)}/README.md</a>.</p>')
         for tname, title in TABLES.items():
             csv = folder / f"{tname}.csv"
-            if csv.is_file():
+            if csv.is_file() and csv.stat().st_size > 1:  # an empty table is an empty file
                 df = pd.read_csv(csv)
                 parts += [f"<h3>{_e(title)}</h3>", _table_html(df, f"{name}-{tname}")]
     else:
