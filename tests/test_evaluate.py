@@ -116,7 +116,7 @@ def test_evaluate_cli(test_file, tmp_path):
 def test_density_table_rows_state_the_point_count(test_file, tmp_path):
     """Table III's rows: the points each network saw (the predictions' ``num_points``), the
     paper's count and kNN k and the paper's numbers (from the reporting layer's zoo.yaml)."""
-    from corri2p.eval.results import Entry, save_entries, test_protocol, write_run
+    from corri2p.eval.results import Entry, protocol_of, save_entries, write_run
     from corri2p.report import write_leaderboards
 
     ids, T = _gt(test_file)
@@ -127,7 +127,7 @@ def test_density_table_rows_state_the_point_count(test_file, tmp_path):
                      {"num_points": n}) for p, n in ((10240, 2048), (5120, 1024), (40960, 8192),
                                                      (20480, 4096))]
     save_entries(lb, entries)
-    write_run(lb, {"protocol": test_protocol(test_file, "unit", "cpu"), "test_set": "t"})
+    write_run(lb, {"protocol": protocol_of(test_file, "unit", "cpu"), "test_set": "t"})
     write_leaderboards(lb)
     import pandas as pd
 

@@ -83,7 +83,7 @@ def test_own_method_reaches_table1(with_my_method):
     t1 = pd.read_csv(lb / "table1_registration.csv")
     assert list(t1["method"]) == ["CorrI2P", "Frustum MLP (mine)"]
     mine = t1[t1["method"] == "Frustum MLP (mine)"].iloc[0]
-    assert mine["pairs"] == 6 and isinstance(mine["paper RTE (m)"], float)  # no paper number
+    assert mine["pairs"] == 6 and np.isnan(mine["paper RTE mean (m)"])  # no paper number
     assert "Frustum MLP (mine)" in (lb / "table1_registration.md").read_text()
     assert len(pd.read_csv(lb / "per_pair" / "frustum_mlp_2d.csv")) == 6
     results = json.loads((lb / "results.json").read_text())

@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from corri2p.eval.results import Entry, load_entries, save_entries, test_protocol, write_run
+from corri2p.eval.results import Entry, load_entries, protocol_of, save_entries, write_run
 from corri2p.eval.score import score_file
 from corri2p.report import write_leaderboards, zoo_display
 from corri2p.report.page import write_page
@@ -77,7 +77,7 @@ def folder(test_file, tmp_path):
                              ts, score_file(p, test_file), {"num_points": 64, "size_mb": 1.5,
                                                             "gflops": 0.25}))
     save_entries(lb, entries)
-    write_run(lb, {"protocol": test_protocol(test_file, "unit", "cpu"), "test_set": ts})
+    write_run(lb, {"protocol": protocol_of(test_file, "unit", "cpu"), "test_set": ts})
     write_leaderboards(lb)
     return lb
 
@@ -98,7 +98,7 @@ def test_headline_table_is_short_and_plain(folder):
                 "RRE geodesic all mean (deg)", "perturbation", "method id", "source"):
         assert col in csv.columns, col
     assert csv["RTE all mean (m)"][1] > 1e15  # the CSV keeps the full, machine-readable value
-    assert csv["succ. rate (5 m, 10°)"].dtype == float
+    assert pd.api.types.is_numeric_dtype(csv["succ. rate (5 m, 10°)"])
     t4_header, t4 = _md_table(folder / "table4_efficiency.md")
     assert len(t4_header) <= 10 and t4[0][1] == "1.50 (141.07)"
     assert "succ." not in (folder / "table4_efficiency.md").read_text()  # its own note

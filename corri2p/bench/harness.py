@@ -299,7 +299,7 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
     reporting layer's (``corri2p.report.write_leaderboards``, which ``benchmark/run.py``
     calls)."""
     from ..eval.predictions import read_predictions, test_set_fingerprint
-    from ..eval.results import Entry, load_entries, save_entries, test_protocol, write_run
+    from ..eval.results import Entry, load_entries, protocol_of, save_entries, write_run
     from ..eval.score import score_predictions
     from ..methods import network_train_conf
 
@@ -401,7 +401,7 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
     used = {m.network_name(r) for m in plan.methods for r in m.networks()}
     write_run(lb, {
         "methods": [m.name for m in plan.methods], "profile": conf.profile,
-        "protocol": test_protocol(test_file, conf.dataset, conf.profile),
+        "protocol": protocol_of(test_file, conf.dataset, conf.profile),
         "data": _relative(data), "test_file": _relative(test_file), "test_set": test_set,
         "seconds": round(time.perf_counter() - t0, 1),
         "network_train_seconds": {d.name: _train_seconds(d) for d in networks},

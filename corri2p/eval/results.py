@@ -32,7 +32,7 @@ from .predictions import read_predictions, test_set_fingerprint
 from .score import Scores, score_predictions
 
 __all__ = ["Entry", "load_entries", "save_entries", "read_run", "write_run", "submit",
-           "submission_groups", "test_protocol", "SOURCES"]
+           "submission_groups", "protocol_of", "SOURCES"]
 
 SOURCES = ("method", "submission")
 RESULTS = "results.json"
@@ -117,7 +117,7 @@ def write_run(folder: str | Path, run: dict[str, Any]) -> Path:
     return path
 
 
-def test_protocol(test_file: str | Path, dataset: str, profile: str) -> dict[str, Any]:
+def protocol_of(test_file: str | Path, dataset: str, profile: str) -> dict[str, Any]:
     """The protocol card of a test set: dataset, the paper's dataset key, perturbation, points
     per cloud, image size, profile."""
     from ..data.pairs import PERTURBATION, PairFile
@@ -201,7 +201,7 @@ def submit(folder: str | Path, predictions: str | Path, test_file: str | Path, n
     folder.mkdir(parents=True, exist_ok=True)
     save_entries(folder, entries)
     if not run:  # a folder without a harness run: its protocol is the test file's
-        write_run(folder, {"protocol": test_protocol(test_file, folder.name, ""),
+        write_run(folder, {"protocol": protocol_of(test_file, folder.name, ""),
                            "test_file": str(test_file), "test_set": want})
     log_path = folder / SUBMISSIONS
     log = jsonio.loads(log_path.read_text(), log_path) if log_path.is_file() else []
