@@ -125,8 +125,8 @@ def test_bad_arguments_fail_before_any_work(tiny_data, tmp_path):
     cases = [
         (dict(methods=["no_such_method"]), "unknown method 'no_such_method'"),
         (dict(net={"corri2pp": {"epochs": 1}}), "net.corri2pp: unknown network"),
-        (dict(net={"corri2p": {"epoch": 1}}), "epoch"),
-        (dict(net={"corri2p": {"val": {"every": 1}}}), "every"),
+        (dict(net={"corri2p": {"epoch": 1}}), "Key 'epoch' not in"),
+        (dict(net={"corri2p": {"val": {"every": 1}}}), "Key 'every' not in"),
         (dict(method={"nope": {"x": 1}}), "method.nope: unknown method"),
         (dict(method={"corri2p": {"img_smpler": "score"}}), "img_smpler"),
         (dict(method={"corri2p": {"solver_conf": {"iteratons": 9}}}), "iteratons"),
@@ -221,6 +221,7 @@ def test_damaged_caches_are_made_again(first_run, tiny_data, capsys):
     assert "(damaged or replaced); training it again" in err
     assert "predictions.h5: has no checksum record or does not match it; predicting again" in err
     after = _mtimes(root)
-    changed = {k.split("/")[1].split("-")[0] for k in after if after[k] != before.get(k)}
-    assert changed == {"corri2p", "grid_cls_epnp"}  # the network, its method, the damaged file
+    changed = {k.rsplit("-", 1)[0] for k in after if after[k] != before.get(k)}
+    # the network, the method using it, the damaged predictions
+    assert changed == {"networks/corri2p", "methods/corri2p", "methods/grid_cls_epnp"}
     assert (model.parent / "model.pt.sha256").is_file()

@@ -193,3 +193,40 @@ def test_a_rerun_keeps_the_submissions(with_my_method, tiny_data, tmp_path):
     assert {p: p.stat().st_mtime_ns for p in cached} == cached
     assert np.isfinite(json.loads((lb / "results.json").read_text())["kept"]["summary"]
                        ["all_pairs"]["rre_mean"])
+
+
+def test_submit_refuses_older_folders_and_other_profiles(with_my_method, tiny_data, tmp_path):
+    _, lb = with_my_method
+    mine = _plain_h5py_predictions(tiny_data / "test.h5", tmp_path / "mine.h5")
+    old = tmp_path / "old"  # a folder of an older version: run.json without a test set
+    (old / "per_pair").mkdir(parents=True)
+    (old / "run.json").write_text(json.dumps({"methods": ["corri2p"], "profile": "cpu"}))
+    (old / "table1_registration.csv").write_text("method\nCorrI2P\n")
+    (old / "per_pair" / "corri2p.csv").write_text("pair_id\n")
+    proc = _run("benchmark/evaluate.py", "--predictions", str(mine), "--data", str(tiny_data),
+                "--submit", str(old), "--name", "X")
+    assert proc.returncode == 2 and "older version" in proc.stderr
+    assert (old / "per_pair" / "corri2p.csv").is_file() and not (old / "results.json").exists()
+    other = tmp_path / "other-profile"  # the same pairs and poses at another image size
+    other.mkdir()
+    run = json.loads((lb / "run.json").read_text())
+    run["protocol"]["image"] = "160x512"
+    (other / "run.json").write_text(json.dumps(run))
+    proc = _run("benchmark/evaluate.py", "--predictions", str(mine), "--data", str(tiny_data),
+                "--submit", str(other), "--name", "X")
+    assert proc.returncode == 2 and "image 80x256 differs from the 160x512" in proc.stderr
+
+
+def test_editing_an_outside_family_retrains_it(with_my_method, tiny_data):
+    tmp, lb = with_my_method
+    module = tmp / "mymethods" / "frustum_mlp.py"
+    module.write_text(module.read_text() + "\n# edited: another version of the family\n")
+    nets = tmp / "outputs" / "synth-kitti" / "cpu" / "networks"
+    before = {d.name for d in nets.glob("frustum_mlp-*")}
+    proc = _run("benchmark/run.py", "--method-dir", str(tmp / "mymethods"), "--methods",
+                "frustum_mlp_2d", "--data", str(tiny_data), "--outputs", str(tmp / "outputs"),
+                "--leaderboards", str(tmp / "lb-edited"), "jobs=1",
+                *[f"net.frustum_mlp.{o}" for o in TINY])
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    after = {d.name for d in nets.glob("frustum_mlp-*")}
+    assert len(after - before) == 1  # its code is in the cache key

@@ -32,6 +32,7 @@ def test_the_package_keeps_its_layers():
     proc = _lint(REPO)
     assert proc.returncode == 0, proc.stdout[-3000:]
     assert "layers KEPT" in proc.stdout and "no import cycles KEPT" in proc.stdout
+    assert "reporting reads scores, never a method's code KEPT" in proc.stdout
 
 
 def test_an_upward_import_breaks_the_contract(tmp_path):

@@ -100,6 +100,9 @@ def test_method_config_errors_name_the_key(tmp_path):
             "pnp_default",
         "family: corri2p\nnetwork: {nme: x}\n": "nme",
         "family: corri2p\nnetwork: {profiles: {gpu: {}}}\n": "gpu",
+        "family: corri2p\nnetwork: {profiles: {cpu: 5}}\n": "must be keys",
+        "family: corri2p\nnetwork: {train: {loss: {det_wieght: 0}}}\n": "det_wieght",
+        "family: corri2p\noptions: {sift_conf: {nfeature: 5}}\n": "nfeature",
     }
     for i, (text, key) in enumerate(cases.items()):
         path = tmp_path / f"m{i}.yaml"
@@ -108,11 +111,13 @@ def test_method_config_errors_name_the_key(tmp_path):
             M.load_method(path)
         msg = str(e.value)
         assert key in msg and "\n" not in msg, msg
-    bad = tmp_path / "train_typo.yaml"
-    bad.write_text("family: corri2p\nnetwork: {train: {loss: {det_wieght: 0}}}\n")
-    m = M.load_method(bad)  # the training layer is checked when the config is built
-    with pytest.raises(Corri2pError, match="det_wieght"):
-        M.network_train_conf(m, "cpu")
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "mine.py").write_text("import no_such_module\n")
+    (broken / "m.yaml").write_text("family: mine\n")
+    with pytest.raises(Corri2pError, match="mine.py: the family module fails to import: "
+                                           "ModuleNotFoundError"):
+        M.load_method(broken / "m.yaml")
 
 
 def test_network_confs():

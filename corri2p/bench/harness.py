@@ -299,7 +299,14 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
     reporting layer's (``corri2p.report.write_leaderboards``, which ``benchmark/run.py``
     calls)."""
     from ..eval.predictions import read_predictions, test_set_fingerprint
-    from ..eval.results import Entry, load_entries, protocol_of, save_entries, write_run
+    from ..eval.results import (
+        MACHINE_ATTRS,
+        Entry,
+        load_entries,
+        protocol_of,
+        save_entries,
+        write_run,
+    )
     from ..eval.score import score_predictions
     from ..methods import network_train_conf
 
@@ -319,21 +326,24 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
     # the same training identity (e.g. a density variant equal to CorrI2P) share one run
     networks: dict[Path, tuple[Any, Any]] = {}  # run folder -> (train conf, method)
     roles: dict[str, dict[str, Path]] = {}  # method -> role -> run folder
+    keys: dict[Path, str] = {}  # run folder -> its key
     for m in plan.methods:
         roles[m.name] = {}
         for role in m.networks():
             name = m.network_name(role)
             tconf = network_train_conf(m, conf.profile, str(data), _layer(conf.net, name), role)
-            key = conf_hash({"train": train_identity(tconf), "data": fingerprint})
-            run_dir = next((d for d in networks if d.name.endswith(f"-{key}")),
-                           out_root / "networks" / f"{name}-{key}")
+            key = conf_hash({"train": train_identity(tconf), "data": fingerprint,
+                             "code": _family_code(m)})
+            run_dir = next((d for d in networks if keys[d] == key), None) or _run_folder(
+                out_root / "networks", name, key)
             networks.setdefault(run_dir, (tconf, m))
+            keys[run_dir] = key
             roles[m.name][role] = run_dir
     methods: dict[str, tuple[Any, Path]] = {}
     for m in plan.methods:
         key = conf_hash({"family": m.family.name, "pipeline": m.pipeline,
-                         "options": plan.options[m.name],
-                         "networks": {r: d.name for r, d in roles[m.name].items()},
+                         "options": plan.options[m.name], "code": _family_code(m),
+                         "networks": {r: keys[d] for r, d in roles[m.name].items()},
                          "test": fingerprint, "max_pairs": conf.max_test_pairs})
         methods[m.name] = (m, out_root / "methods" / f"{m.name}-{key}")
 
@@ -384,7 +394,8 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
         pred = read_predictions(pred_path)
         scores = score_predictions(pred, test_file)
         (mdir / "summary.json").write_text(jsonio.dumps(scores.summary, indent=2))
-        attrs = {k: v for k, v in pred.attrs.items() if isinstance(v, (str, int, float, bool))}
+        attrs = {k: v for k, v in pred.attrs.items()
+                 if isinstance(v, (str, int, float, bool)) and k not in MACHINE_ATTRS}
         info = {"networks": {r: d.name for r, d in roles[name].items()},
                 "train_seconds": {r: _train_seconds(d) for r, d in roles[name].items()},
                 "config": _relative(m.path)}
@@ -397,6 +408,10 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
     lb.mkdir(parents=True, exist_ok=True)
     kept = [e for e in load_entries(lb) if e.source == "submission"]
     names = {e.name for e in entries}
+    for e in kept:
+        if e.name in names:
+            print(f"{lb}: submission {e.name!r} is replaced by the method of that name this run "
+                  "ran (its record stays in submissions.json)", file=sys.stderr)
     save_entries(lb, entries + [e for e in kept if e.name not in names])
     used = {m.network_name(r) for m in plan.methods for r in m.networks()}
     write_run(lb, {
@@ -414,6 +429,21 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
     bar.update(1)
     bar.close()
     return lb
+
+
+def _family_code(method: Any) -> str:
+    """The sha256 of a family module outside the package ("" for the zoo's families, whose
+    code is the suite's commit): editing your family retrains and re-predicts."""
+    from ..filehash import sha256_file
+
+    return sha256_file(method.family_path) if method.family_path else ""
+
+
+def _run_folder(parent: Path, name: str, key: str) -> Path:
+    """The run folder of a network key: an existing ``*-<key>`` folder (whatever method named
+    it first; a finished one first), else ``<name>-<key>``."""
+    found = sorted(parent.glob(f"*-{key}"), key=lambda d: not (d / "model.pt").is_file())
+    return found[0] if found else parent / f"{name}-{key}"
 
 
 def _train_job(args: tuple) -> None:

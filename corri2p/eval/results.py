@@ -38,6 +38,8 @@ SOURCES = ("method", "submission")
 RESULTS = "results.json"
 SUBMISSIONS = "submissions.json"
 RUN = "run.json"
+# predictions-file attributes that name paths of one machine: not kept in results.json
+MACHINE_ATTRS = ("test_file", "runs")
 
 
 @dataclass
@@ -74,10 +76,10 @@ def save_entries(folder: str | Path, entries: list[Entry]) -> Path:
                        "predictions": e.predictions, "info": e.info}
         e.scores.per_pair.to_csv(folder / "per_pair" / f"{e.name}.csv", index=False,
                                  float_format="%.6g")
-    for stale in (folder / "per_pair").glob("*.csv"):
-        if stale.stem not in doc:
-            stale.unlink()
     path = folder / RESULTS
+    before = jsonio.loads(path.read_text(), path) if path.is_file() else {}
+    for name in set(before) - set(doc):  # only the tables this file listed
+        (folder / "per_pair" / f"{name}.csv").unlink(missing_ok=True)
     tmp = path.with_name(path.name + ".partial")
     tmp.write_text(jsonio.dumps(doc, indent=1))
     tmp.replace(path)
@@ -180,9 +182,19 @@ def submit(folder: str | Path, predictions: str | Path, test_file: str | Path, n
                                       f"{test_file} is {want[:12]}...): predict the pairs of "
                                       "this test file")
     run = read_run(folder)
+    if (run and "test_set" not in run) or (not (folder / RESULTS).is_file()
+                                           and any(folder.glob("table*.csv"))):
+        raise Corri2pError(f"{folder}: made by an older version of the suite (no scored "
+                           "results); rerun benchmark/run.py into it first")
     if run.get("test_set") not in (None, want):
         raise InputError(test_file, f"is not the test set of {folder} (its run used "
                                     f"{str(run['test_set'])[:12]}...)")
+    mine = protocol_of(test_file, folder.name, "")
+    theirs = run.get("protocol") or {}
+    for key in ("points", "image"):  # the same pairs and poses, prepared at another profile
+        if theirs and theirs.get(key) != mine.get(key):
+            raise InputError(test_file, f"{key} {mine.get(key)} differs from the "
+                                        f"{theirs.get(key)} of {folder}'s test set")
     entries = load_entries(folder)
     old = [e for e in entries if e.name == slug]
     if old and old[0].source != "submission":
@@ -195,8 +207,11 @@ def submit(folder: str | Path, predictions: str | Path, test_file: str | Path, n
     attrs = {k: v for k, v in pred.attrs.items() if isinstance(v, (str, int, float, bool))}
     checksum = sha256_file(predictions)
     date = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    attrs = {k: v for k, v in attrs.items() if k not in MACHINE_ATTRS}
     entry = Entry(slug, name, "submission", submission_groups(fields, attrs), want, scores,
-                  attrs, str(predictions), {"checksum": checksum, "date": date})
+                  attrs, str(predictions), {"checksum": checksum, "date": date,
+                                            "protocol": {k: mine.get(k) for k in
+                                                         ("points", "image")}})
     entries = [entry if e.name == slug else e for e in entries] if old else [*entries, entry]
     folder.mkdir(parents=True, exist_ok=True)
     save_entries(folder, entries)

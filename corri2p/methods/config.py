@@ -18,8 +18,10 @@ by ``:``). Its keys (:class:`MethodConf`)::
                                          #   replace the first one's (Table II's Score rows)
 
 Methods whose networks resolve to the same training config share one training run. Every key
-is checked when the config is loaded, and every option against its pipeline (and solver), so a
-typo fails in seconds with one line naming the key and the valid ones.
+is checked when the config is loaded (the training layers too: ``network_train_conf`` is built
+at every profile), and every option against its pipeline (and solver), so a typo fails in
+seconds with one line naming the key and the valid ones. ``network_train_conf`` gives a
+method's training config (``corri2p.methods.networks`` documents its layers).
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import importlib
 import importlib.util
 import os
 import sys
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional
@@ -37,11 +39,12 @@ from omegaconf import DictConfig, OmegaConf
 
 from ..conf import build_conf
 from ..errors import Corri2pError
+from ..train.conf import PROFILES, build_train_conf
 from .family import Family
 
 __all__ = ["GROUPS", "BUILTIN_FAMILIES", "NetworkConf", "MethodConf", "Method", "zoo_dir",
            "method_dirs", "load_family", "load_method", "load_methods", "select",
-           "describe_methods"]
+           "describe_methods", "network_train_conf", "data_image_hw"]
 
 GROUPS = ("table1", "table2", "table3", "table4", "table5", "fig7", "ablations", "all")
 # groups whose members are the union of other groups (besides their explicit members)
@@ -157,9 +160,10 @@ def load_family(name: str, module_path: str | Path = "") -> Family:
             sys.modules[mod_name] = module
             try:
                 spec.loader.exec_module(module)
-            except Exception:
+            except Exception as e:  # the contributor's code: one line naming the file
                 del sys.modules[mod_name]
-                raise
+                raise Corri2pError(f"{path}: the family module fails to import: "
+                                   f"{type(e).__name__}: {e}".splitlines()[0]) from e
     family = getattr(module, "FAMILY", None)
     if not isinstance(family, Family):
         raise Corri2pError(f"{getattr(module, '__file__', name)}: defines no FAMILY "
@@ -199,10 +203,16 @@ def load_method(path: str | Path) -> Method:
     family.pipeline(method.pipeline)  # an unknown pipeline raises
     method.options()  # every option checked now, not after training
     for role, net in method.networks().items():
-        bad = sorted(set(net.profiles) - {"paper", "cpu"})
+        bad = sorted(set(net.profiles) - set(PROFILES))
         if bad:
             raise Corri2pError(f"{path}: {role}.profiles: unknown profile {bad[0]!r}; valid: "
-                               "paper, cpu")
+                               f"{', '.join(PROFILES)}")
+        for where, layer in [(f"{role}.train", net.train)] + [
+                (f"{role}.profiles.{k}", v) for k, v in net.profiles.items()]:
+            if layer is not None and not isinstance(layer, Mapping):
+                raise Corri2pError(f"{path}: {where}: must be keys (a mapping), got {layer!r}")
+        for profile in PROFILES:  # every training key checked now, at every profile
+            network_train_conf(method, profile, role=role)
     return method
 
 
@@ -264,3 +274,37 @@ def describe_methods(methods: dict[str, Method]) -> str:
                      "" if m.path.parent == zoo_dir() else str(m.path)))
     return tabulate(rows, headers=("name", "family / pipeline", "network", "options",
                                    "groups", "config (outside the zoo)"))
+
+
+def network_train_conf(method: Method, profile: str, data_dir: str = "",
+                       overrides: Iterable[str] | Mapping[str, Any] = (),
+                       role: str = "network") -> DictConfig:
+    """The frozen training config of ``method``'s network ``role`` (``network`` or
+    ``score_network``) at ``profile`` on ``data_dir`` (see module doc); ``overrides``:
+    ``key=value`` strings or a nested dict."""
+    net = method.networks()[role]
+    layers: list = [dict(net.train or {}), dict(net.profiles.get(profile) or {})]
+    if data_dir:
+        layers.append({"data": str(data_dir)})
+        hw = data_image_hw(data_dir)
+        if hw is not None:  # the network is built for the data's images (nuScenes: 80x160)
+            layers.append({"model": {"image_hw": list(hw)}})
+    if isinstance(overrides, Mapping):
+        layers.append(dict(overrides))
+        overrides = ()
+    where = f"method {method.name} ({method.path}): {role} {method.network_name(role)}"
+    return build_train_conf(method.family, profile, *layers, overrides=list(overrides),
+                            where=where)
+
+
+def data_image_hw(data_dir: str | Path) -> tuple[int, int] | None:
+    """The image size a prepared folder's pairs are cropped to (``crop_hw`` of its files)."""
+    from ..data.pairs import PairFile
+
+    for name in ("train.h5", "test.h5"):
+        path = Path(data_dir) / name
+        if path.is_file():
+            with PairFile(path) as f:
+                hw = f.attrs.get("crop_hw", f.attrs.get("image_hw"))
+            return int(hw[0]), int(hw[1])
+    return None

@@ -40,6 +40,12 @@ __all__ = ["CorrespondenceOptions", "correspondence_pipeline", "validate_corresp
            "FAMILY"]
 
 
+# the arguments of cv2.SIFT_create and of open3d's compute_iss_keypoints
+SIFT_KEYS = ("nfeatures", "nOctaveLayers", "contrastThreshold", "edgeThreshold", "sigma",
+             "enable_precise_upscale")
+ISS_KEYS = ("salient_radius", "non_max_radius", "gamma_21", "gamma_32", "min_neighbors")
+
+
 @dataclass
 class CorrespondenceOptions:
     img_sampler: str = "score"  # score | random | sift | gt (an oracle, Fig. 7a only)
@@ -61,6 +67,11 @@ def _check(opt: Any) -> None:
     if opt.pc_sampler not in PC_SAMPLERS:
         raise Corri2pError(f"options.pc_sampler: unknown sampler {opt.pc_sampler!r}; valid: "
                            f"{', '.join(PC_SAMPLERS)}")
+    for key, valid in (("sift_conf", SIFT_KEYS), ("iss_conf", ISS_KEYS)):
+        bad = sorted(set(opt[key]) - set(valid))
+        if bad:
+            raise Corri2pError(f"options.{key}.{bad[0]}: unknown option; valid: "
+                               f"{', '.join(valid)}")
     check_solver(opt.solver, dict(opt.solver_conf), "correspondence", "options")
 
 

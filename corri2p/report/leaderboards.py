@@ -44,7 +44,8 @@ def write_table(table: Table, out: Path, protocol: dict[str, Any]) -> list[Path]
     table.csv.to_csv(csv, index=False, float_format="%.6g")
     title = TABLES.get(table.name, table.name)
     if len(table.md):
-        body = table.md.to_markdown(index=False, disable_numparse=True)
+        shown = table.md.map(lambda v: v.replace("|", "\\|") if isinstance(v, str) else v)
+        body = shown.to_markdown(index=False, disable_numparse=True)
         text = (f"# {title}\n\n{card(protocol, _points_card(table, protocol))}\n\n{body}\n\n"
                 f"{table.note} All columns: [{csv.name}]({csv.name}).\n")
     else:
@@ -65,7 +66,7 @@ def write_leaderboards(folder: str | Path, examples: int = 3) -> list[Path]:
     protocol = run.get("protocol") or {}
     if not protocol:
         raise Corri2pError(f"{out}: no run.json with the protocol")
-    results, stale = rows_of(entries, run.get("test_set"))
+    results, stale = rows_of(entries, run.get("test_set"), run.get("protocol"))
     written: list[Path] = []
     for table in build_tables(results, protocol):
         written += write_table(table, out, protocol)
@@ -74,11 +75,16 @@ def write_leaderboards(folder: str | Path, examples: int = 3) -> list[Path]:
                 fig_histograms(results, out / "fig8_error_histograms.png")):
         if fig is not None:
             written.append(fig)
+    drawn = {"fig6_registration_recall.png", "fig7_matching_recall.png",
+             "fig8_error_histograms.png"}
     test_file = Path(run["test_file"]) if run.get("test_file") else None
     if test_file is not None and test_file.is_file():
         from .examples import overlap_examples
 
         written += overlap_examples(results, test_file, out, examples)
+        drawn |= {"fig9_overlap_examples.png", "fig10_correspondences.png"}
+    for name in drawn - {p.name for p in written}:  # a figure of an earlier run's rows
+        (out / name).unlink(missing_ok=True)
     written.append(_write_index(out, written, protocol, results, run, stale))
     if out.resolve().parent == leaderboards_dir().resolve():  # a folder of the suite's index
         publish(out.parent)

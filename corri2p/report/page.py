@@ -36,7 +36,8 @@ nav a { margin-right: 14px; }
 .note { color: #57606a; font-size: 12.5px; max-width: 1000px; }
 table.lb { border-collapse: collapse; margin: 6px 0; }
 table.lb th, table.lb td { border: 1px solid #d0d7de; padding: 3px 8px; white-space: nowrap; }
-table.lb th { background: #eaeef2; cursor: pointer; user-select: none; }
+table.lb th { background: #eaeef2; cursor: pointer; user-select: none;
+              white-space: normal; min-width: 56px; }
 table.lb th[aria-sort=ascending]::after { content: " \\25B2"; }
 table.lb th[aria-sort=descending]::after { content: " \\25BC"; }
 table.lb td.num { text-align: right; font-variant-numeric: tabular-nums; }
@@ -123,7 +124,7 @@ def _folder_section(folder: Path, root: Path) -> str:
                 parts += [f"<h3>{_e(title)}</h3>", _table_html(df, f"{name}-{tname}")]
     else:
         protocol = run["protocol"]
-        results, stale = rows_of(entries, run.get("test_set"))
+        results, stale = rows_of(entries, run.get("test_set"), run.get("protocol"))
         methods = [r for r in results if r.spec.source == "method"]
         submitted = [r for r in results if r.spec.source == "submission"]
         skipped = (run.get("skipped_frames") or {}).get("frames", [])

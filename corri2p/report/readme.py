@@ -24,10 +24,10 @@ def _folder_block(folder: Path, rel: str) -> list[str]:
     run = read_run(folder)
     entries = load_entries(folder)
     protocol = run.get("protocol") or {}
-    results, _ = rows_of(entries, run.get("test_set"))
+    results, _ = rows_of(entries, run.get("test_set"), run.get("protocol"))
     rows = [r for r in results if "table1" in r.spec.groups]
     if not rows:
-        return []
+        return [f"**[{folder.name}]({rel}/README.md)**: no Table I method in its run.", ""]
     n_pairs = rows[0].scores.summary["n_pairs"]
     lines = [f"**[{folder.name}]({rel}/README.md)** (Table I; {n_pairs} test pairs, image "
              f"{protocol.get('image')}, profile `{protocol.get('profile')}`):", "",
@@ -38,7 +38,8 @@ def _folder_block(folder: Path, rel: str) -> list[str]:
         p, a = s["paper"], s["all_pairs"]
         succ = (f"{fmt_num(p['rte_mean'])} m / {fmt_num(p['rre_mean'])}°"
                 if p["success_rate"] > 0 else "n/a")
-        lines.append(f"| {r.spec.label} | {fmt_pct(p['success_rate'])} | "
+        label = r.spec.label.replace("|", "\\|")
+        lines.append(f"| {label} | {fmt_pct(p['success_rate'])} | "
                      f"{fmt_pct(a['accuracy'])} | {succ} | {fmt_num(s['rte_median'])} m / "
                      f"{fmt_num(s['rre_median'])}° |")
     return lines + [""]
@@ -53,9 +54,8 @@ def results_block(root: str | Path) -> str:
     for d in sorted(p for p in root.iterdir() if p.is_dir() and p.name != "perf"):
         if not (d / "README.md").is_file():
             continue
-        part = _folder_block(d, f"{root.name}/{d.name}")
-        if part:
-            lines += part
+        if (d / "results.json").is_file():
+            lines += _folder_block(d, f"{root.name}/{d.name}")
         else:
             older.append(d.name)
     if older:

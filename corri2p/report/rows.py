@@ -42,7 +42,8 @@ def zoo_display() -> dict[str, dict[str, Any]]:
     return yaml.safe_load(path.read_text()) or {}
 
 
-def rows_of(entries: list[Entry], test_set: str | None) -> tuple[list[MethodResult], list[str]]:
+def rows_of(entries: list[Entry], test_set: str | None, protocol: dict[str, Any] | None = None
+            ) -> tuple[list[MethodResult], list[str]]:
     """The rows of ``entries`` in the zoo's order (then the others in theirs), and a note for
     each submission left out because it was made on another test set."""
     zoo = zoo_display()
@@ -51,8 +52,11 @@ def rows_of(entries: list[Entry], test_set: str | None) -> tuple[list[MethodResu
                                              order.get(e.name, len(order))))
     out, stale = [], []
     for e in entries:
-        if test_set and e.test_set != test_set:
-            stale.append(e.name)
+        made_on = e.info.get("protocol") or {}
+        if (test_set and e.test_set != test_set) or any(
+                protocol and made_on.get(k) not in (None, protocol.get(k))
+                for k in ("points", "image")):
+            stale.append(e.name)  # another test set, or the same pairs at another profile
             continue
         d = zoo.get(e.name, {}) if e.source == "method" else {}
         label = d.get("label", e.label)

@@ -45,13 +45,14 @@ from .dist import cleanup_distributed, pick_device, setup_distributed
 __all__ = ["train", "train_identity", "run_folder", "lr_factor", "read_log"]
 
 # keys that do not change what is trained (left out of the run hash and the resume check)
-_RUN_KEYS = ("out", "resume", "progress", "stop_after_epochs", "num_workers", "threads", "data")
+_RUN_KEYS = ("out", "resume", "progress", "stop_after_epochs", "num_workers", "threads", "data",
+             "device")
 
 
 def train_identity(conf: DictConfig) -> dict:
-    """What a training run is: its config without the keys that do not change the weights
-    (where it runs and writes, progress, workers, threads, the data folder's path: the data's
-    content is keyed separately by whoever caches runs)."""
+    """What a training run is: its config without where it runs and writes (device, folder,
+    progress, workers, threads; a run resumed on another device continues the same run) and
+    the data folder's path (the data's content is keyed separately by whoever caches runs)."""
     d = conf_to_dict(conf)
     for k in _RUN_KEYS:
         d.pop(k, None)
