@@ -175,6 +175,7 @@ def test_submitted_predictions_join_the_leaderboard(with_my_method, tiny_data, t
     assert len(pd.read_csv(lb / "table1_registration.csv")) == 3
 
 
+@pytest.mark.slow  # a second harness run: make test-slow
 def test_a_rerun_keeps_the_submissions(with_my_method, tiny_data, tmp_path):
     tmp, lb = with_my_method
     mine = _plain_h5py_predictions(tiny_data / "test.h5", tmp_path / "mine.h5")
@@ -217,6 +218,7 @@ def test_submit_refuses_older_folders_and_other_profiles(with_my_method, tiny_da
     assert proc.returncode == 2 and "image 80x256 differs from the 160x512" in proc.stderr
 
 
+@pytest.mark.slow  # a second harness run: make test-slow
 def test_editing_an_outside_family_retrains_it(with_my_method, tiny_data):
     tmp, lb = with_my_method
     module = tmp / "mymethods" / "frustum_mlp.py"

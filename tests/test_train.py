@@ -69,6 +69,7 @@ def test_color_jitter():
     torch.testing.assert_close(out, again)
 
 
+@pytest.mark.slow  # a learning check (90 epochs): make test-slow
 def test_overfit_handful_of_pairs_drives_f2_high(pair_dir, tmp_path):
     conf = _conf(pair_dir, tmp_path / "run", "train_file=few.h5", "test_file=few.h5",
                  "epochs=90", "batch_size=4", "lr=1e-2", "lr_step_epochs=1000",
