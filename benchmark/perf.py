@@ -5,6 +5,7 @@
     python benchmark/perf.py solvers   [options]   # pose solvers: time and success
     python benchmark/perf.py model     [options]   # network size, FLOPs, inference, training
     python benchmark/perf.py curve     [options]   # CorrI2P registration vs training steps
+    python benchmark/perf.py protocol  [options]   # cell corners (official) vs centres: pose bias
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from corri2p.errors import cli_errors  # noqa: E402
 
 # command -> the library module (corri2p/bench/perf_<command>.py) whose main() it runs
-COMMANDS = {name: f"corri2p.bench.perf_{name}" for name in ("prep", "solvers", "model", "curve")}
+COMMANDS = {name: f"corri2p.bench.perf_{name}"
+            for name in ("prep", "solvers", "model", "curve", "protocol")}
 
 
 @cli_errors

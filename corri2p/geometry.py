@@ -31,6 +31,8 @@ __all__ = [
     "project",
     "in_image_mask",
     "scale_intrinsics",
+    "CELL_CONVENTIONS",
+    "grid_intrinsics",
     "crop_intrinsics",
     "rotation_about_y",
     "ground_plane_transform",
@@ -153,6 +155,28 @@ def scale_intrinsics(K: np.ndarray, sx: float, sy: float | None = None) -> np.nd
     K[..., 0, 2] += 0.5 * (sx - 1.0)
     K[..., 1, 2] += 0.5 * (sy - 1.0)
     return K
+
+
+CELL_CONVENTIONS = ("centre", "corner")
+
+
+def grid_intrinsics(K: np.ndarray, stride: int, convention: str = "centre") -> np.ndarray:
+    """Intrinsics of a grid of ``stride``-pixel cells in which cell (i, j) is the pixel
+    coordinate (i, j).
+
+    ``centre`` (this suite): ``scale_intrinsics(K, 1/stride)``, so coordinate (i, j) is the
+    cell's centre. ``corner`` (the official CorrI2P / DeepI2P code): ``K / stride`` on rows 0
+    and 1, so coordinate (i, j) is the input pixel ``(i stride, j stride)``, the cell's
+    top-left corner: half a cell (``stride / 2`` pixels) up and left of the points that fall
+    in the cell.
+    """
+    if convention == "centre":
+        return scale_intrinsics(K, 1.0 / stride)
+    if convention == "corner":
+        Kc = np.array(K, dtype=np.float64, copy=True)
+        Kc[..., :2, :] /= stride
+        return Kc
+    raise ValueError(f"cell convention {convention!r}; valid: {', '.join(CELL_CONVENTIONS)}")
 
 
 def crop_intrinsics(K: np.ndarray, dx: float, dy: float) -> np.ndarray:

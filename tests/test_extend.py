@@ -73,6 +73,7 @@ def with_my_method(tiny_data, tmp_path_factory):
     proc = _run("benchmark/run.py", "--method-dir", str(tmp / "mymethods"), "--methods",
                 "frustum_mlp_2d", "corri2p", "--data", str(tiny_data), "--outputs",
                 str(tmp / "outputs"), "--leaderboards", str(lb), "jobs=1",
+                "protocols=[corrected]",  # the outside method's only protocol (its default)
                 *[f"net.frustum_mlp.{o}" for o in TINY], *[f"net.corri2p.{o}" for o in TINY])
     assert proc.returncode == 0, proc.stderr[-3000:]
     return tmp, lb
@@ -186,6 +187,7 @@ def test_a_rerun_keeps_the_submissions(with_my_method, tiny_data, tmp_path):
     proc = _run("benchmark/run.py", "--method-dir", str(tmp / "mymethods"), "--methods",
                 "frustum_mlp_2d", "corri2p", "--data", str(tiny_data), "--outputs",
                 str(tmp / "outputs"), "--leaderboards", str(lb), "jobs=1",
+                "protocols=[corrected]",  # the outside method's only protocol (its default)
                 *[f"net.frustum_mlp.{o}" for o in TINY], *[f"net.corri2p.{o}" for o in TINY])
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "Kept [submitted]" in list(pd.read_csv(lb / "table1_registration.csv")["method"])

@@ -61,8 +61,9 @@ def _runs_of(m, runs):
 
 def test_groups_resolve():
     names = lambda gs: [s.name for s in M.select(gs, ZOO)]  # noqa: E731
-    assert names(["table1"]) == ["corri2p", "deepi2p_2d", "deepi2p_3d", "grid_cls_epnp"]
-    assert names(["table4"]) == names(["table1"])
+    assert names(["table1"]) == ["corri2p", "deepi2p_2d", "deepi2p_2d_fast", "deepi2p_3d",
+                                 "deepi2p_3d_fast", "grid_cls_epnp"]
+    assert names(["table4"]) == ["corri2p", "deepi2p_2d", "deepi2p_3d", "grid_cls_epnp"]
     assert set(names(["table5"])) == {"corri2p", "deepi2p_2d", "sampler_random_random",
                                       "sampler_sift_iss"}
     t2 = M.select(["table2"], ZOO)
@@ -77,7 +78,7 @@ def test_groups_resolve():
     assert len(names(["table3"])) == 4 and "corri2p_noattn" in names(["fig7"])
     abl = set(names(["ablations"]))
     assert abl >= set(names(["table2", "table3", "fig7"])) and "grid_cls_epnp" not in abl
-    assert names(["all"]) == list(ZOO) and len(ZOO) == 18
+    assert names(["all"]) == list(ZOO) and len(ZOO) == 20
     assert names(["corri2p,table1", "deepi2p_2d"]) == names(["table1"])  # each once
     with pytest.raises(Corri2pError, match="unknown method"):
         M.select(["nope"], ZOO)
@@ -129,7 +130,7 @@ def test_network_confs():
         c = M.network_train_conf(ZOO[f"corri2p_n{p}"], "cpu")
         assert (c.num_points, c.model.point_encoder.k_ab) == (cpu_n, k)
         c = M.network_train_conf(ZOO[f"corri2p_n{p}"], "paper")
-        assert c.num_points == (0 if p == 40960 else p) and c.model.point_encoder.k_ab == k
+        assert c.num_points == p and c.model.point_encoder.k_ab == k
     from corri2p.train import train_identity
 
     same = lambda a, b, prof: train_identity(M.network_train_conf(ZOO[a], prof)) == \

@@ -22,8 +22,8 @@ from corri2p.report.tables import fmt_num, fmt_pm
 
 REPO = Path(__file__).resolve().parents[1]
 LB = REPO / "leaderboards"
-HEADLINE = ["method", "succ. (5 m, 10°)", "acc. (2 m, 5°)", "RTE succ. (m)", "RRE succ. (°)",
-            "paper RTE (m)", "paper RRE (°)", "median RTE all (m)", "median RRE all (°)",
+HEADLINE = ["method", "protocol", "succ. (5 m, 10°)", "acc. (2 m, 5°)", "RTE succ. (m)",
+            "RRE succ. (°)", "paper RTE m / RRE °", "median RTE all (m)", "median RRE all (°)",
             "no pose"]
 
 
@@ -57,7 +57,8 @@ def test_fixed_precision():
 
 @pytest.fixture()
 def folder(test_file, tmp_path):
-    """A leaderboard folder: CorrI2P exact, Grid Cls. wild on every pair, one submission."""
+    """A leaderboard folder: CorrI2P exact under both protocols, Grid Cls. wild on every pair,
+    one submission."""
     from factories import ground_truth
 
     from corri2p.eval.predictions import test_set_fingerprint, write_predictions
@@ -68,8 +69,8 @@ def folder(test_file, tmp_path):
     ts = test_set_fingerprint(test_file)
     lb = tmp_path / "lb"
     entries = []
-    for name, est, source in (("corri2p", T, "method"), ("grid_cls_epnp", wild, "method"),
-                              ("mine", T, "submission")):
+    for name, est, source in (("corri2p@official", T, "method"), ("corri2p", T, "method"),
+                              ("grid_cls_epnp", wild, "method"), ("mine", T, "submission")):
         p = write_predictions(tmp_path / f"{name}.h5", [
             {"pair_id": i, "T_est": t} for i, t in zip(ids, est)], {})
         groups = ("table1", "table4") if source == "method" else ("table1",)
@@ -85,22 +86,31 @@ def folder(test_file, tmp_path):
 def test_headline_table_is_short_and_plain(folder):
     header, rows = _md_table(folder / "table1_registration.md")
     assert header == HEADLINE and len(header) <= 10
-    assert [r[0] for r in rows] == ["CorrI2P", "Grid Cls. + EPnP", "Mine [submitted]"]
+    # each method's corrected row, then its official one; the paper's numbers beside the
+    # official row only (Grid Cls. has no official row here: beside its corrected one)
+    assert [r[:2] for r in rows] == [["CorrI2P", "corrected"], ["CorrI2P", "official"],
+                                     ["Grid Cls. + EPnP", "corrected"],
+                                     ["Mine [submitted]", "corrected"]]
     text = (folder / "table1_registration.md").read_text()
     assert not re.search(r"\d[eE][+-]?\d", text)  # no scientific notation
     assert text.count("**Protocol**") == 1 and "perturbation" not in header
-    corr, grid, _ = rows
-    assert corr[1] == "100.0 %" and corr[3] == "0.00 ± 0.00" and corr[5] == "0.74 ± 0.65"
-    assert grid[1] == "0.0 %" and grid[3] == "n/a" and grid[7] == "> 1000"
+    assert "per row (`protocol`" in text
+    corr, off, grid, _ = rows
+    assert corr[2] == "100.0 %" and corr[4] == "0.00 ± 0.00" and corr[6] == ""
+    assert off[6] == "0.74 ± 0.65 / 2.07 ± 1.64"
+    assert grid[2] == "0.0 %" and grid[4] == "n/a" and grid[7] == "> 1000"
+    assert grid[6] == "1.07 ± 0.61 / 6.48 ± 1.66"
     assert corr[9] == "0 / 6"
     csv = pd.read_csv(folder / "table1_registration.csv")
     for col in ("RTE all mean (m)", "succ. rate 95% CI low", "acc. 95% CI high",
                 "RRE geodesic all mean (deg)", "perturbation", "method id", "source"):
         assert col in csv.columns, col
-    assert csv["RTE all mean (m)"][1] > 1e15  # the CSV keeps the full, machine-readable value
+    assert csv["RTE all mean (m)"][2] > 1e15  # the CSV keeps the full, machine-readable value
+    assert list(csv["protocol"]) == ["corrected", "official", "corrected", "corrected"]
     assert pd.api.types.is_numeric_dtype(csv["succ. rate (5 m, 10°)"])
     t4_header, t4 = _md_table(folder / "table4_efficiency.md")
-    assert len(t4_header) <= 10 and t4[0][1] == "1.50 (141.07)"
+    assert len(t4_header) <= 10 and t4_header[1] == "protocol"
+    assert t4[0][2] == "1.50" and t4[1][2] == "1.50 (141.07)"
     assert "succ." not in (folder / "table4_efficiency.md").read_text()  # its own note
     per_pair = (folder / "per_pair" / "corri2p.csv").read_text()
     assert not re.search(r"\d\.\d{7,}", per_pair)  # 6 significant digits

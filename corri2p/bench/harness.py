@@ -52,6 +52,9 @@ class BenchConf:
     or a YAML path), then ``key=value`` overrides (``benchmark/run.py``)."""
 
     methods: list[str] = field(default_factory=lambda: ["all"])  # names and groups
+    # the evaluation protocols to run (docs/METHODS.md "Two protocols"); each method runs under
+    # those of them its config lists (its `protocols`)
+    protocols: list[str] = field(default_factory=lambda: ["corrected", "official"])
     dataset: str = "synth-kitti"  # synth-kitti | synth-nuscenes | kitti | nuscenes
     profile: str = "cpu"  # cpu | paper
     data: str = ""  # a prepared folder (train.h5 / test.h5); default from dataset + profile
@@ -264,21 +267,42 @@ def plan_benchmark(conf: DictConfig) -> _Plan:
     if conf.profile not in PROFILES:
         raise Corri2pError(f"profile: unknown profile {conf.profile!r}; known: "
                            f"{', '.join(PROFILES)}")
+    from ..methods.family import PROTOCOLS
+
+    bad = [p for p in conf.protocols if p not in PROTOCOLS]
+    if bad or not conf.protocols:
+        raise Corri2pError(f"protocols: unknown protocol {bad[0]!r}; known: "
+                           f"{', '.join(PROTOCOLS)}" if bad else "protocols: empty")
     every = load_methods(conf.method_dirs)
-    specs = select(list(conf.methods), every)
+    chosen = select(list(conf.methods), every)
+    specs = [m.under(p) for m in chosen for p in conf.protocols if p in m.conf.protocols]
+    if not specs:
+        raise Corri2pError(f"no selected method runs under protocols {list(conf.protocols)}")
     nets = {m.network_name(r) for m in every.values() for r in m.networks()}
     unknown = sorted(set(conf.net) - nets)
     if unknown:
         raise Corri2pError(f"net.{unknown[0]}: unknown network; known: {', '.join(sorted(nets))}")
-    unknown = sorted(set(conf.method) - set(every))
+    variants = {f"{n}@{p}" for n, m in every.items() for p in m.conf.protocols}
+    unknown = sorted(set(conf.method) - set(every) - variants)
     if unknown:
         raise Corri2pError(f"method.{unknown[0]}: unknown method; known: {', '.join(every)}")
     options = {}
     for m in specs:
-        options[m.name] = m.options(_layer(conf.method, m.name))
+        options[m.name] = m.options(_method_layer(conf.method, m))
         for role in m.networks():
             network_train_conf(m, conf.profile, "", _layer(conf.net, m.network_name(role)), role)
     return _Plan(specs, options)
+
+
+def _method_layer(section: Any, m: Any) -> dict[str, Any]:
+    """``method.<name>`` overrides apply under every protocol, ``method.<name>@<protocol>``
+    ones under that protocol only (on top)."""
+    from omegaconf import OmegaConf as OC
+
+    layer = _layer(section, m.config_name)
+    if m.name != m.config_name:
+        layer = conf_to_dict(OC.merge(layer, _layer(section, m.name)))
+    return layer
 
 
 def _layer(section: Any, name: str) -> dict[str, Any]:
@@ -379,7 +403,7 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
                    "networks": {r: conf_to_dict(networks[d][0]) for r, d in runs.items()},
                    "network_runs": {r: str(d) for r, d in runs.items()},
                    "data": str(data), "test_fingerprint": fingerprint}, mdir / "conf.yaml")
-        predict_jobs.append((f"predict {m.name}", (str(m.path), plan.options[m.name],
+        predict_jobs.append((f"predict {m.name}", (str(m.path), m.protocol, plan.options[m.name],
                                                    {r: str(d) for r, d in runs.items()},
                                                    str(test_file), str(mdir / "predictions.h5"),
                                                    conf.device, conf.max_test_pairs or None,
@@ -396,7 +420,8 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
         (mdir / "summary.json").write_text(jsonio.dumps(scores.summary, indent=2))
         attrs = {k: v for k, v in pred.attrs.items()
                  if isinstance(v, (str, int, float, bool)) and k not in MACHINE_ATTRS}
-        info = {"networks": {r: d.name for r, d in roles[name].items()},
+        info = {"evaluation": m.protocol,
+                "networks": {r: d.name for r, d in roles[name].items()},
                 "train_seconds": {r: _train_seconds(d) for r, d in roles[name].items()},
                 "config": _relative(m.path)}
         entries.append(Entry(name, m.label, "method", m.groups, test_set, scores, attrs,
@@ -416,6 +441,7 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
     used = {m.network_name(r) for m in plan.methods for r in m.networks()}
     write_run(lb, {
         "methods": [m.name for m in plan.methods], "profile": conf.profile,
+        "protocols": list(conf.protocols),
         "protocol": protocol_of(test_file, conf.dataset, conf.profile),
         "data": _relative(data), "test_file": _relative(test_file), "test_set": test_set,
         "seconds": round(time.perf_counter() - t0, 1),
@@ -423,7 +449,7 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
         # what differs from the profile, for the networks and methods this run used
         "net_overrides": {k: v for k, v in conf_to_dict(conf.net).items() if k in used},
         "method_overrides": {k: v for k, v in conf_to_dict(conf.method).items()
-                             if k in methods},
+                             if k in methods or k in {m.config_name for m in plan.methods}},
         "skipped_frames": {"count": len(skipped), "frames": skipped},
     })
     bar.update(1)
@@ -457,11 +483,11 @@ def _train_job(args: tuple) -> None:
 def _predict_job(args: tuple) -> None:
     from ..methods import load_method, predict
 
-    path, options, runs, test_file, out, device, max_pairs, threads = args
+    path, protocol, options, runs, test_file, out, device, max_pairs, threads = args
     if device == "cpu" and threads:
         torch.set_num_threads(threads)
-    predict(load_method(path), runs, test_file, out, device=device, max_pairs=max_pairs,
-            options=options)
+    predict(load_method(path).under(protocol), runs, test_file, out, device=device,
+            max_pairs=max_pairs, options=options)
 
 
 def _run_jobs(fn: Any, jobs: list[tuple[str, Any]], n_jobs: int, bar: tqdm) -> None:

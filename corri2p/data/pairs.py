@@ -55,6 +55,7 @@ __all__ = [
 ]
 
 FORMAT_VERSION = 1
+POINT_SUBSETS = ("fixed", "per_read")
 
 # name -> (dtype, per-pair shape given (H, W, N); None marks a string field)
 FIELDS: dict[str, tuple[Any, Any]] = {
@@ -280,6 +281,10 @@ class PairDataset:
             transform on every access. Test mode uses the stored transform and a centred crop.
         crop_hw: output image size; default the file's ``crop_hw`` attribute (or no crop).
         num_points: keep this many of the stored points (seeded choice); default all.
+        point_subset: which ``num_points`` of the stored ones: ``fixed`` (one subset per pair,
+            a function of seed and pair_id only: the same on every read, in training and test)
+            or ``per_read`` (training only: a fresh subset on every read, a function of seed,
+            pair_id and epoch; the official code's loader).
         redraw_transform: default ``train``. The new cloud is ``X' = G T_cam_pc X`` with
             ``G ~`` the protocol's ground-plane perturbation, and ``T_cam_pc' = inv(G)``.
         max_translation: translation range of the redrawn transform (metres).
@@ -296,6 +301,7 @@ class PairDataset:
         redraw_transform: bool | None = None,
         max_translation: float = 10.0,
         seed: int = 0,
+        point_subset: str = "fixed",
     ):
         self.path = Path(path)
         with PairFile(self.path) as f:
@@ -313,6 +319,9 @@ class PairDataset:
         self.num_points = stored_n if num_points is None else int(num_points)
         if self.num_points > stored_n:
             raise InputError(self.path, f"asked for {self.num_points} points, file has {stored_n}")
+        if point_subset not in POINT_SUBSETS:
+            raise ValueError(f"point_subset {point_subset!r}; valid: {', '.join(POINT_SUBSETS)}")
+        self.point_subset = point_subset
         self.redraw_transform = self.train if redraw_transform is None else bool(redraw_transform)
         self.max_translation = float(max_translation)
         self.seed = int(seed)
@@ -353,7 +362,8 @@ class PairDataset:
         points, intensity, normals = raw["points"], raw["intensity"], raw["normals"]
         stored_n = points.shape[0]
         if self.num_points < stored_n:
-            pick_rng = rng if self.train else rng_for(self.seed, pair_id, "subsample")
+            per_read = self.train and self.point_subset == "per_read"
+            pick_rng = rng if per_read else rng_for(self.seed, pair_id, "subsample")
             keep = np.sort(pick_rng.choice(stored_n, self.num_points, replace=False))
             points, intensity, normals = points[keep], intensity[keep], normals[keep]
 

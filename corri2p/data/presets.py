@@ -18,12 +18,14 @@ PRESET_DIR = Path(__file__).resolve().parent.parent / "configs" / "prep"
 
 @dataclass
 class PrepPreset:
-    """The defaults are the preset ``kitti``: the paper's KITTI setting (official code): 40960
-    points, 0.1 m voxels, normals r=0.6 / 30 nn, images resized by 0.5 and cropped to 160x512
-    (random in training, centred in testing)."""
+    """The defaults are the preset ``kitti``: the paper's KITTI setting (official code):
+    81920 points stored per cloud (twice the 40960 a network sees, so that the official
+    protocol's loader draws a fresh subset on every read, as the cpu preset's 8192 for 4096),
+    0.1 m voxels, normals r=0.6 / 30 nn, images resized by 0.5 and cropped to 160x512 (random
+    in training, centred in testing)."""
 
     dataset: str = "kitti"  # kitti | nuscenes
-    num_points: int = 40960
+    num_points: int = 81920  # stored per cloud (the networks see 40960)
     voxel_size: float = 0.1  # metres
     normals: bool = True
     normal_radius: float = 0.6
@@ -45,7 +47,7 @@ class PrepPreset:
 
 
 def preset_name(p: PrepPreset | DictConfig) -> str:
-    """A name that encodes the parameters, e.g. ``kitti-n40960-160x512-r0.5-v0.1``."""
+    """A name that encodes the parameters, e.g. ``kitti-n81920-160x512-r0.5-v0.1``."""
     h, w = p.crop_hw
     name = f"{p.dataset}-n{p.num_points}-{h}x{w}-r{p.resize:g}-v{p.voxel_size:g}"
     if p.top_crop:

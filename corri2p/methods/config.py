@@ -16,6 +16,15 @@ by ``:``). Its keys (:class:`MethodConf`)::
       profiles: {cpu: {num_points: 1024}}  # per profile
     score_network: {name: corri2p}       # optional: a second network whose overlap scores
                                          #   replace the first one's (Table II's Score rows)
+    protocols: [corrected, official]     # the protocols it runs under (default: corrected)
+    by_protocol:               # optional: what this method changes under a protocol, over the
+      official:                #   family's own layers for it (Family.protocols)
+        options: {solver: inverse_projection_2d_reference}
+        network: {train: {...}, profiles: {...}}
+
+Under a protocol other than ``corrected`` a method is named ``<name>@<protocol>``
+(:meth:`Method.under`): its options and its networks' training configs add the family's layers
+of that protocol, then the config's ``by_protocol`` ones.
 
 Methods whose networks resolve to the same training config share one training run. Every key
 is checked when the config is loaded (the training layers too: ``network_train_conf`` is built
@@ -40,11 +49,11 @@ from omegaconf import DictConfig, OmegaConf
 from ..conf import build_conf
 from ..errors import Corri2pError
 from ..train.conf import PROFILES, build_train_conf
-from .family import Family
+from .family import DEFAULT_PROTOCOL, PROTOCOLS, Family
 
 __all__ = ["GROUPS", "BUILTIN_FAMILIES", "NetworkConf", "MethodConf", "Method", "zoo_dir",
            "method_dirs", "load_family", "load_method", "load_methods", "select",
-           "describe_methods", "network_train_conf", "data_image_hw"]
+           "describe_methods", "network_train_conf", "data_image_hw", "split_name"]
 
 GROUPS = ("table1", "table2", "table3", "table4", "table5", "fig7", "ablations", "all")
 # groups whose members are the union of other groups (besides their explicit members)
@@ -61,6 +70,12 @@ class NetworkConf:
 
 
 @dataclass
+class ProtocolConf:
+    options: dict[str, Any] = field(default_factory=dict)
+    network: NetworkConf = field(default_factory=NetworkConf)  # its name is ignored
+
+
+@dataclass
 class MethodConf:
     family: str = ""
     pipeline: str = ""
@@ -70,6 +85,8 @@ class MethodConf:
     options: dict[str, Any] = field(default_factory=dict)
     network: NetworkConf = field(default_factory=NetworkConf)
     score_network: Optional[NetworkConf] = None  # noqa: UP045 (OmegaConf needs Optional)
+    protocols: list[str] = field(default_factory=lambda: [DEFAULT_PROTOCOL])
+    by_protocol: dict[str, ProtocolConf] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -81,6 +98,27 @@ class Method:
     family: Family
     path: Path
     family_path: str = ""  # the family module's file, for a family outside the package
+    protocol: str = DEFAULT_PROTOCOL
+
+    @property
+    def config_name(self) -> str:
+        """The config's name (the file's stem), whatever the protocol."""
+        return self.path.stem
+
+    def under(self, protocol: str) -> Method:
+        """This method under ``protocol``: named ``<name>@<protocol>`` unless ``corrected``."""
+        from dataclasses import replace
+
+        if protocol not in self.conf.protocols:
+            raise Corri2pError(f"method {self.config_name} ({self.path}) does not run under "
+                               f"protocol {protocol!r}; its protocols: "
+                               f"{', '.join(self.conf.protocols)}")
+        name = self.config_name if protocol == DEFAULT_PROTOCOL else \
+            f"{self.config_name}@{protocol}"
+        return replace(self, name=name, protocol=protocol)
+
+    def _protocol_conf(self) -> Any:
+        return self.conf.by_protocol.get(self.protocol) if self.conf.by_protocol else None
 
     @property
     def pipeline(self) -> str:
@@ -107,8 +145,12 @@ class Method:
     def options(self, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
         """The pipeline's options: its defaults, the config's ``options``, then ``overrides``;
         every key and value checked (a typo raises naming the method and the key)."""
+        pconf = self._protocol_conf()
+        layers = [dict(self.family.protocol(self.protocol).options.get(self.pipeline, {})),
+                  dict(self.conf.options), dict(pconf.options) if pconf is not None else {},
+                  overrides or {}]
         try:
-            return self.family.options(self.pipeline, dict(self.conf.options), overrides or {})
+            return self.family.options(self.pipeline, *layers)
         except Corri2pError as e:
             raise Corri2pError(f"method {self.name} ({self.path}): {e}") from None
 
@@ -191,6 +233,18 @@ def load_method(path: str | Path) -> Method:
     if bad:
         raise Corri2pError(f"{path}: groups: unknown group {bad[0]!r}; valid: "
                            f"{', '.join(g for g in GROUPS if g != 'all')}")
+    for where, names in (("protocols", list(conf.protocols)),
+                         ("by_protocol", list(conf.by_protocol))):
+        bad = [p for p in names if p not in PROTOCOLS]
+        if bad:
+            raise Corri2pError(f"{path}: {where}: unknown protocol {bad[0]!r}; valid: "
+                               f"{', '.join(PROTOCOLS)}")
+    if not conf.protocols:
+        raise Corri2pError(f"{path}: protocols: empty (e.g. protocols: [corrected])")
+    unused = [p for p in conf.by_protocol if p not in conf.protocols]
+    if unused:
+        raise Corri2pError(f"{path}: by_protocol.{unused[0]}: the method does not run under "
+                           f"it (protocols: {', '.join(conf.protocols)})")
     family_path = ""
     if conf.family not in BUILTIN_FAMILIES:
         local = path.parent / f"{conf.family}.py"
@@ -201,8 +255,9 @@ def load_method(path: str | Path) -> Method:
     family = load_family(conf.family, family_path)
     method = Method(path.stem, conf, family, path, family_path)
     family.pipeline(method.pipeline)  # an unknown pipeline raises
-    method.options()  # every option checked now, not after training
-    for role, net in method.networks().items():
+    nets = [(role, net) for role, net in method.networks().items()] + [
+        (f"by_protocol.{p}.network", pc.network) for p, pc in conf.by_protocol.items()]
+    for role, net in nets:
         bad = sorted(set(net.profiles) - set(PROFILES))
         if bad:
             raise Corri2pError(f"{path}: {role}.profiles: unknown profile {bad[0]!r}; valid: "
@@ -211,8 +266,12 @@ def load_method(path: str | Path) -> Method:
                 (f"{role}.profiles.{k}", v) for k, v in net.profiles.items()]:
             if layer is not None and not isinstance(layer, Mapping):
                 raise Corri2pError(f"{path}: {where}: must be keys (a mapping), got {layer!r}")
-        for profile in PROFILES:  # every training key checked now, at every profile
-            network_train_conf(method, profile, role=role)
+    for protocol in conf.protocols:
+        variant = method.under(protocol)
+        variant.options()  # every option checked now, not after training
+        for role in method.networks():
+            for profile in PROFILES:  # every training key checked now, at every profile
+                network_train_conf(variant, profile, role=role)
     return method
 
 
@@ -283,7 +342,13 @@ def network_train_conf(method: Method, profile: str, data_dir: str = "",
     ``score_network``) at ``profile`` on ``data_dir`` (see module doc); ``overrides``:
     ``key=value`` strings or a nested dict."""
     net = method.networks()[role]
-    layers: list = [dict(net.train or {}), dict(net.profiles.get(profile) or {})]
+    proto = method.family.protocol(method.protocol)
+    layers: list = [dict(proto.train), dict(proto.profiles.get(profile) or {}),
+                    dict(net.train or {}), dict(net.profiles.get(profile) or {})]
+    pconf = method._protocol_conf()
+    if pconf is not None and role == "network":
+        layers += [dict(pconf.network.train or {}),
+                   dict(pconf.network.profiles.get(profile) or {})]
     if data_dir:
         layers.append({"data": str(data_dir)})
         hw = data_image_hw(data_dir)
@@ -295,6 +360,13 @@ def network_train_conf(method: Method, profile: str, data_dir: str = "",
     where = f"method {method.name} ({method.path}): {role} {method.network_name(role)}"
     return build_train_conf(method.family, profile, *layers, overrides=list(overrides),
                             where=where)
+
+
+def split_name(name: str) -> tuple[str, str]:
+    """``"corri2p@official"`` -> ``("corri2p", "official")``; a plain name -> ``(name,
+    "corrected")``."""
+    base, _, protocol = name.partition("@")
+    return base, protocol or DEFAULT_PROTOCOL
 
 
 def data_image_hw(data_dir: str | Path) -> tuple[int, int] | None:

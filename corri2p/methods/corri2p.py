@@ -5,7 +5,13 @@ variants (Table III) and the attention ablation (Fig. 7a) share.
 
 ``correspondence``: sample cells and points (:mod:`.samplers`), match each selected point to
 the selected cell of smallest cosine distance, solve PnP on (cell coordinates, points,
-``scale_intrinsics(K, 1/s)``) with ``s`` the output stride (4).
+``cell_K(K, s, cell_convention)``) with ``s`` the output stride (4): cell centres with
+``scale_intrinsics(K, 1/s)`` (corrected), or cell corners with ``K / 4`` (official).
+Fewer than 4 matches is no pose under both protocols (the official script has no failure path
+there: it stops with an error, which here is a failure of the pair).
+
+Protocol ``official`` (:data:`OFFICIAL`): what the official CorrI2P code does wherever it
+changes numbers (docs/METHODS.md "Two protocols").
 
 Validation (training): every cell and every point with score > ``val.score_threshold``, the
 same one-directional matching, the solver ``val.solver`` (``none`` skips the pose).
@@ -21,7 +27,6 @@ import numpy as np
 import torch
 
 from ..errors import Corri2pError
-from ..geometry import scale_intrinsics
 from ..losses import LossConf, corri2p_loss, overlap_ground_truth
 from ..metrics import (
     mean_overlap_scores,
@@ -32,12 +37,20 @@ from ..metrics import (
 )
 from ..models import ModelConf, build_model
 from ..solvers import CorrespondenceProblem, get_solver
-from .family import Family, Pipeline
-from .pipelines import check_solver, match_nearest, nan_pose, seeded, solve
+from .family import Family, Pipeline, ProtocolLayer
+from .pipelines import (
+    cell_K,
+    check_protocol_options,
+    check_solver,
+    match_nearest,
+    nan_pose,
+    seeded,
+    solve,
+)
 from .samplers import IMG_SAMPLERS, PC_SAMPLERS, sample_cells, sample_points
 
 __all__ = ["CorrespondenceOptions", "correspondence_pipeline", "validate_correspondence",
-           "FAMILY"]
+           "OFFICIAL", "FAMILY"]
 
 
 # the arguments of cv2.SIFT_create and of open3d's compute_iss_keypoints
@@ -58,6 +71,8 @@ class CorrespondenceOptions:
     solver: str = "epnp_ransac_paper"
     solver_conf: dict[str, Any] = field(default_factory=dict)
     chunk: int = 4096  # points matched at once (bounds the similarity matrix)
+    cell_convention: str = "centre"  # centre | corner (official: cell index with K / 4)
+    failure: str = "reject"  # reject | official (the solver's success flag ignored)
 
 
 def _check(opt: Any) -> None:
@@ -73,6 +88,7 @@ def _check(opt: Any) -> None:
             raise Corri2pError(f"options.{key}.{bad[0]}: unknown option; valid: "
                                f"{', '.join(valid)}")
     check_solver(opt.solver, dict(opt.solver_conf), "correspondence", "options")
+    check_protocol_options(opt)
 
 
 def correspondence_pipeline(out: dict, ctx: dict, opt: dict, rng: np.random.Generator) -> dict:
@@ -108,9 +124,10 @@ def correspondence_pipeline(out: dict, ctx: dict, opt: dict, rng: np.random.Gene
     if len(sel) < 4:
         row["time_solver_s"] = match_s
         return row
-    K_cell = scale_intrinsics(ctx["K"], 1.0 / stride)
+    K_cell = cell_K(ctx["K"], stride, opt["cell_convention"])
     solver = get_solver(opt["solver"], **seeded(opt["solver_conf"], rng))
-    T, ok, n_in, t_solve = solve(solver, CorrespondenceProblem(uv, ctx["points"][sel], K_cell))
+    T, ok, n_in, t_solve = solve(solver, CorrespondenceProblem(uv, ctx["points"][sel], K_cell),
+                                 opt["failure"])
     row.update(T_est=T, valid=ok, num_inliers=n_in, time_solver_s=match_s + t_solve)
     return row
 
@@ -208,6 +225,20 @@ CPU_MODEL = {"image_hw": [80, 256],
                                "channels": [16, 64, 128]},
              "fusion": {"hidden": 64}}
 
+# The official CorrI2P code wherever it changes numbers (/work/shared/protocol.md; the network
+# keys: corri2p.models.conf.ModelConf): cell-corner labels and pose with K / 4, a fresh point
+# subset on every read, He-normal point layers, no bias in the heads' last convolutions, the
+# /2 skip resized by nearest neighbour, lr x0.25 after every 5th epoch with 6 epochs at 1e-3
+# first, batch 20 (paper profile), the solver's success flag ignored.
+OFFICIAL = ProtocolLayer(
+    train={"model": {"point_init": "he_normal", "head_bias": False, "skip_mode": "nearest"},
+           "loss": {"cell_convention": "corner"}, "lr_schedule": "official",
+           "point_subset": "per_read"},
+    profiles={"paper": {"batch_size": 20}},
+    options={"correspondence": {"cell_convention": "corner", "failure": "official"}},
+    doc="the official CorrI2P code",
+)
+
 FAMILY = Family(
     name="corri2p",
     description="CorrI2P: overlap-aware 2D-3D descriptors, nearest-descriptor matching, PnP",
@@ -220,4 +251,5 @@ FAMILY = Family(
                                           _check, "sample, match, PnP")},
     # at cpu: n = 128 samples of each kind per pair (the paper's 512 scaled by the image area)
     profiles={"cpu": {"model": CPU_MODEL, "loss": {"num_samples": 128}}},
+    protocols={"official": OFFICIAL},
 )

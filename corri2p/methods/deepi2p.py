@@ -1,10 +1,11 @@
 """The DeepI2P family: DeepI2P's frustum and grid classifier (:mod:`corri2p.models.deepi2p`),
 its labels, focal + cross-entropy loss and validation, and two pipelines:
 
-- ``grid_cls`` (Grid Cls. + EPnP): in-frustum points with their predicted grid cell centre as
-  pixel, ``scale_intrinsics(K, 1/s)`` (s the grid cell size: 32 at the paper profile), EPnP
+- ``grid_cls`` (Grid Cls. + EPnP): in-frustum points with their predicted grid cell as pixel,
+  ``cell_K(K, s, cell_convention)`` (s the grid cell size: 32 at the paper profile; the cell
+  centre with ``scale_intrinsics(K, 1/s)``, or officially its corner with ``K / s``), EPnP
   RANSAC 500 iterations, 0.6-cell threshold; rejected when under 4 points, on failure, or when
-  ``|t| >= 14.14`` m;
+  ``|t| >= 14.14`` m (a rejected pose is no pose, or officially the identity);
 - ``inverse_projection`` (DeepI2P 2D / 3D): the frustum probabilities to the inverse camera
   projection solver.
 
@@ -17,6 +18,11 @@ class is ``row * w + col`` with ``col = floor((u + 0.5) / s)``, ``row = floor((v
 Loss: ``L = 50 FL(frustum) + CE(grid | in-frustum points)`` with the focal loss
 ``FL = -alpha_t (1 - p_t)^gamma log p_t`` (alpha 0.5, gamma 2), both means over points.
 Training: Adam 1e-3 halved every 20 of the 25 paper epochs (every 8 of 10 at ``cpu``).
+
+Protocol ``official`` (:data:`OFFICIAL`): DeepI2P's own setting (20480 points, 128 + 128
+nodes, k 16, its per-point head with dropout 0.5), the official code's cell corners, a fresh
+point subset on every read, He-normal point layers and the identity for a rejected Grid Cls.
+pose (docs/METHODS.md "Two protocols").
 """
 
 from __future__ import annotations
@@ -29,18 +35,18 @@ import torch
 from torch.nn import functional as F
 
 from ..errors import Corri2pError
-from ..geometry import scale_intrinsics
 from ..losses import LossConf, overlap_ground_truth
 from ..metrics import mean_overlap_scores, overlap_scores
 from ..models import FusionConf, ModelConf, build_model
 from ..solvers import ClassificationProblem, CorrespondenceProblem, get_solver
 from .corri2p import CPU_MODEL
-from .family import Family, Pipeline
-from .pipelines import check_solver, nan_pose, seeded, solve
+from .family import Family, Pipeline, ProtocolLayer
+from .pipelines import cell_K, check_protocol_options, check_solver, nan_pose, seeded, solve
 
 __all__ = ["FOCAL_ALPHA", "FOCAL_GAMMA", "FOCAL_WEIGHT", "DeepI2PModelConf", "GridClsOptions",
            "InverseProjectionOptions", "deepi2p_labels", "focal_loss", "deepi2p_loss",
-           "validate_deepi2p", "grid_cls_pipeline", "inverse_projection_pipeline", "FAMILY"]
+           "validate_deepi2p", "grid_cls_pipeline", "inverse_projection_pipeline", "OFFICIAL",
+           "FAMILY"]
 
 FOCAL_ALPHA = 0.5
 FOCAL_GAMMA = 2.0
@@ -48,14 +54,16 @@ FOCAL_WEIGHT = 50.0
 
 
 def deepi2p_labels(K: torch.Tensor, T_cam_pc: torch.Tensor, points: torch.Tensor,
-                   image_hw: tuple[int, int], stride: int) -> dict[str, torch.Tensor]:
-    """Frustum and grid labels (see module doc).
+                   image_hw: tuple[int, int], stride: int, convention: str = "centre"
+                   ) -> dict[str, torch.Tensor]:
+    """Frustum and grid labels (see module doc; ``convention`` ``corner``: the official
+    ``col = floor(u / s)``, ``row = floor(v / s)``).
 
     Args: K (B, 3, 3) of the H x W input image; T_cam_pc (B, 4, 4); points (B, N, 3).
     Returns: ``in_image`` (B, N) bool, ``cell`` (B, N) long (-1 outside), ``K_cell`` (B, 3, 3)
-    the grid intrinsics ``scale_intrinsics(K, 1/stride)``.
+    the grid intrinsics (``scale_intrinsics(K, 1/stride)``, or ``K / stride`` for corner).
     """
-    gt = overlap_ground_truth(K, T_cam_pc, points, image_hw, stride, "centre")
+    gt = overlap_ground_truth(K, T_cam_pc, points, image_hw, stride, convention)
     return {"in_image": gt["in_image"], "cell": gt["cell"], "K_cell": gt["K_cell"]}
 
 
@@ -88,7 +96,8 @@ def deepi2p_loss(out: dict, batch: dict, conf: Any = None,
     H, W = batch["image"].shape[-2:]
     n_cells = out["grid_logits"].shape[1]
     stride = _stride_of(H, W, n_cells)
-    lab = deepi2p_labels(batch["K"], batch["T_cam_pc"], batch["points"], (H, W), stride)
+    lab = deepi2p_labels(batch["K"], batch["T_cam_pc"], batch["points"], (H, W), stride,
+                         str(getattr(conf, "cell_convention", "centre")))
     inside = lab["in_image"]
     l_frustum = weight * focal_loss(out["frustum_logits"], inside, alpha, gamma)
     ce = F.cross_entropy(out["grid_logits"], lab["cell"].clamp(min=0), reduction="none")
@@ -111,7 +120,8 @@ def _stride_of(H: int, W: int, n_cells: int) -> int:
 
 @torch.no_grad()
 def validate_deepi2p(model: torch.nn.Module, loader: Any, device: torch.device,
-                     max_pairs: int = 0, seed: int = 0) -> dict[str, float]:
+                     max_pairs: int = 0, seed: int = 0, cell_convention: str = "centre"
+                     ) -> dict[str, float]:
     """Frustum overlap recall / precision / F2 (predicted in: softmax > 0.5) and grid accuracy
     on the in-frustum points over (up to ``max_pairs``) pairs."""
     was_training = model.training
@@ -123,7 +133,8 @@ def validate_deepi2p(model: torch.nn.Module, loader: Any, device: torch.device,
         out = model(batch, generator=gen)
         H, W = batch["image"].shape[-2:]
         stride = _stride_of(H, W, out["grid_logits"].shape[1])
-        lab = deepi2p_labels(batch["K"], batch["T_cam_pc"], batch["points"], (H, W), stride)
+        lab = deepi2p_labels(batch["K"], batch["T_cam_pc"], batch["points"], (H, W), stride,
+                             cell_convention)
         pred_in = (out["pc_score"] > 0.5).cpu().numpy()
         gt_in = lab["in_image"].cpu().numpy()
         cls = out["grid_logits"].argmax(1).cpu().numpy()
@@ -163,6 +174,8 @@ class GridClsOptions:
         default_factory=lambda: {"iterations": 500, "threshold": 0.6})
     min_points: int = 4
     max_translation: float = 14.14  # m: a farther estimate is rejected (official code)
+    cell_convention: str = "centre"  # centre | corner (official: cell index with K / s)
+    failure: str = "reject"  # reject (no pose) | official (a rejected pose is the identity)
 
 
 @dataclass
@@ -182,17 +195,20 @@ def grid_cls_pipeline(out: dict, ctx: dict, opt: dict, rng: np.random.Generator)
     sel = np.flatnonzero(inside)
     cls = out["grid_logits"][:, sel].argmax(axis=0) if len(sel) else np.zeros(0, np.int64)
     uv = np.stack((cls % w, cls // w), axis=1).astype(np.float64)
-    row: dict[str, Any] = {"pc_overlap": inside.astype(np.uint8), "T_est": nan_pose(),
-                           "valid": False, "time_solver_s": 0.0, "num_corr": len(sel),
+    # official: the identity stands for a rejected pose (and counts as an estimate)
+    rejected = np.eye(4) if opt["failure"] == "official" else nan_pose()
+    row: dict[str, Any] = {"pc_overlap": inside.astype(np.uint8), "T_est": rejected,
+                           "valid": opt["failure"] == "official", "time_solver_s": 0.0,
+                           "num_corr": len(sel),
                            "num_inliers": 0, "corr_point_index": sel.astype(np.int32),
                            "corr_uv": uv.astype(np.float32), "grid_stride": stride}
     if len(sel) < opt["min_points"]:
         return row
-    K_grid = scale_intrinsics(ctx["K"], 1.0 / stride)
+    K_grid = cell_K(ctx["K"], stride, opt["cell_convention"])
     solver = get_solver(opt["solver"], **seeded(opt["solver_conf"], rng))
     T, ok, n_in, t_solve = solve(solver, CorrespondenceProblem(uv, ctx["points"][sel], K_grid))
-    if ok and np.linalg.norm(T[:3, 3]) >= opt["max_translation"]:
-        T, ok = nan_pose(), False
+    if not ok or np.linalg.norm(T[:3, 3]) >= opt["max_translation"]:
+        T, ok = rejected, row["valid"]
     row.update(T_est=T, valid=ok, num_inliers=n_in, time_solver_s=t_solve)
     return row
 
@@ -218,6 +234,7 @@ def inverse_projection_pipeline(out: dict, ctx: dict, opt: dict, rng: np.random.
 
 def _check_grid(opt: Any) -> None:
     check_solver(opt.solver, dict(opt.solver_conf), "correspondence", "options")
+    check_protocol_options(opt)
     if opt.min_points < 4:
         raise Corri2pError(f"options.min_points: {opt.min_points} < 4 (PnP needs 4 points)")
 
@@ -228,7 +245,31 @@ def _check_invproj(opt: Any) -> None:
 
 def _validate(model: torch.nn.Module, loader: Any, device: torch.device, conf: Any
               ) -> dict[str, float]:
-    return validate_deepi2p(model, loader, device, seed=conf.seed)
+    return validate_deepi2p(model, loader, device, seed=conf.seed,
+                            cell_convention=conf.loss.cell_convention)
+
+
+# DeepI2P's own setting and the official code (/work/shared/protocol.md; network keys:
+# corri2p.models.conf.ModelConf): 20480 points, 128 + 128 nodes, k 16, its per-point head
+# (736 -> 256 -> 256 -> 2 + grid classes, dropout 0.5), batch 8 at the paper profile; at cpu
+# the same scaled as the cpu profile scales CorrI2P (points / 5, nodes and widths / 4).
+# Cell corners with K / s, a fresh point subset per read, He-normal point layers, the official
+# lr rule (x gamma after every step-th epoch), the identity for a rejected Grid Cls. pose.
+OFFICIAL = ProtocolLayer(
+    train={"model": {"point_init": "he_normal", "head_dropout": 0.5},
+           "loss": {"cell_convention": "corner"}, "lr_schedule": "official",
+           "point_subset": "per_read"},
+    profiles={"paper": {"num_points": 20480, "batch_size": 8,
+                        "model": {"head_hidden": [256, 256],
+                                  "point_encoder": {"num_node_a": 128, "num_node_b": 128,
+                                                    "k_ab": 16}}},
+              "cpu": {"num_points": 4096,
+                      "model": {"head_hidden": [64, 64],
+                                "point_encoder": {"num_node_a": 32, "num_node_b": 32,
+                                                  "k_ab": 8}}}},
+    options={"grid_cls": {"cell_convention": "corner", "failure": "official"}},
+    doc="DeepI2P's own setting and the official code",
+)
 
 
 FAMILY = Family(
@@ -250,4 +291,5 @@ FAMILY = Family(
     profiles={"paper": {"lr_gamma": 0.5, "lr_step_epochs": 20},
               "cpu": {"model": {**CPU_MODEL, "stride": 16}, "loss": {"num_samples": 128},
                       "lr_gamma": 0.5, "lr_step_epochs": 8}},
+    protocols={"official": OFFICIAL},
 )

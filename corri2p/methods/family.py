@@ -12,7 +12,11 @@ of your own beside your config, docs/ADDING_A_METHOD.md) defines one :class:`Fam
 - inference: ``pipelines``, name -> :class:`Pipeline` (the first is the default): a function
   ``run(out, ctx, options, rng) -> row`` (see :mod:`corri2p.methods.predict` for ``out``,
   ``ctx`` and ``row``) with its options dataclass, and an optional ``check(options)`` that
-  raises on a bad option value before any work starts.
+  raises on a bad option value before any work starts;
+- protocols (:data:`PROTOCOLS`): ``corrected`` is the family's defaults; every other protocol
+  is a :class:`ProtocolLayer` in ``protocols``, layers over the training config (all
+  profiles, then per profile) and over each pipeline's options (``official``: what the
+  official code does, docs/METHODS.md "Two protocols").
 
 A method is then a YAML config that names its family (:mod:`corri2p.methods.config`).
 """
@@ -23,7 +27,10 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-__all__ = ["Pipeline", "Family"]
+__all__ = ["PROTOCOLS", "DEFAULT_PROTOCOL", "Pipeline", "ProtocolLayer", "Family"]
+
+PROTOCOLS = ("corrected", "official")
+DEFAULT_PROTOCOL = "corrected"
 
 
 @dataclass(frozen=True)
@@ -33,6 +40,18 @@ class Pipeline:
     run: Callable[..., dict]
     options: type  # dataclass: every option and its default
     check: Callable[[Any], None] | None = None  # raises Corri2pError on a bad value
+    doc: str = ""
+
+
+@dataclass(frozen=True)
+class ProtocolLayer:
+    """What a protocol changes in a family: ``train`` (a layer over the training config at
+    every profile), ``profiles`` (per profile) and ``options`` (pipeline name -> a layer over
+    its options)."""
+
+    train: Mapping[str, Any] = field(default_factory=dict)
+    profiles: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     doc: str = ""
 
 
@@ -49,6 +68,15 @@ class Family:
     validate: Callable[..., dict]
     pipelines: Mapping[str, Pipeline]
     profiles: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    protocols: Mapping[str, ProtocolLayer] = field(default_factory=dict)
+
+    def protocol(self, name: str) -> ProtocolLayer:
+        """The layers of protocol ``name`` (none for ``corrected``, the family's defaults)."""
+        from ..errors import Corri2pError
+
+        if name not in PROTOCOLS:
+            raise Corri2pError(f"unknown protocol {name!r}; known: {', '.join(PROTOCOLS)}")
+        return self.protocols.get(name, ProtocolLayer())
 
     @property
     def default_pipeline(self) -> str:

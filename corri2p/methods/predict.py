@@ -280,7 +280,8 @@ def predict(method: Method, runs: str | Path | Mapping[str, Any], test_file: str
                            f"{sorted(strides)}; one file has one grid")
     attrs = {"method": method.name, "label": method.label, "family": method.family.name,
              "network": ",".join(method.network_name(r) for r in paths),
-             "pipeline": method.pipeline, "options": json.dumps(opt, sort_keys=True),
+             "pipeline": method.pipeline, "protocol": method.protocol,
+             "options": json.dumps(opt, sort_keys=True),
              "num_points": int(n or ds.num_points), "device": _device_name(dev),
              "test_file": str(test_file), "test_set": test_set_fingerprint(test_file),
              "runs": json.dumps({r: str(p) for r, p in paths.items()}), **stats}

@@ -5,8 +5,13 @@ smaller ``cpu`` network)."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
-__all__ = ["ImageEncoderConf", "PointEncoderConf", "FusionConf", "ModelConf"]
+__all__ = ["ImageEncoderConf", "PointEncoderConf", "FusionConf", "ModelConf", "POINT_INITS",
+           "SKIP_MODES", "NetworkOptions", "network_options"]
+
+POINT_INITS = ("default", "he_normal")
+SKIP_MODES = ("bilinear", "nearest")
 
 
 @dataclass
@@ -35,6 +40,27 @@ class FusionConf:
 
 @dataclass
 class ModelConf:
+    """The network. Switches towards the official code (each default keeps today's network:
+    same parameters after a seeded construction, same state_dict keys, same outputs):
+
+    - ``point_init``: ``default`` (PyTorch's initialisation) or ``he_normal`` (official
+      CorrI2P / DeepI2P ``layers_pc.py``: every convolution of the point layers gets
+      ``w ~ N(0, sqrt(2 / fan_in))``, ``fan_in = in_channels x kernel elements``, and a zero
+      bias; BatchNorm weight 1, bias 0), applied after construction, see
+      :func:`corri2p.models.init.apply_point_init`;
+    - ``head_bias`` (CorrI2P): False drops the bias of the last convolution of the four score
+      and descriptor heads (official ``network.py``: ``bias=False`` there);
+    - ``skip_mode`` (CorrI2P): how the /2 image map is resized to the /4 grid before the last
+      decoder block, ``bilinear`` or ``nearest`` (official: ``F.interpolate(s2,
+      scale_factor=0.5)``, nearest-neighbour, the pixel ``(2i, 2j)``);
+    - ``head_hidden`` / ``head_dropout`` (DeepI2P): empty = two separate heads (frustum and grid)
+      after the point decoder; non-empty = DeepI2P's own per-point classifier (official
+      ``networks_united.py``): one shared PointNet ``[interp_a, interp_b, first, second] ->
+      head_hidden -> 2 + h*w`` in place of the decoder's last per-point PointNet, each hidden
+      layer conv + BN + ReLU + Dropout(``head_dropout``), its output split into frustum and
+      grid logits (paper: 736 -> 256 -> 256 -> 2 + 80, dropout 0.5).
+    """
+
     name: str = "corri2p"
     image_hw: list[int] = field(default_factory=lambda: [160, 512])
     feature_dim: int = 64  # official code: 64; paper text: c = 128
@@ -42,3 +68,55 @@ class ModelConf:
     image_encoder: ImageEncoderConf = field(default_factory=ImageEncoderConf)
     point_encoder: PointEncoderConf = field(default_factory=PointEncoderConf)
     fusion: FusionConf = field(default_factory=FusionConf)
+    point_init: str = "default"  # default | he_normal (official)
+    head_bias: bool = True  # False: no bias on the heads' last convolution (official)
+    skip_mode: str = "bilinear"  # bilinear | nearest (official): the /2 -> /4 image skip
+    head_hidden: list[int] = field(default_factory=list)  # DeepI2P: [] two heads; [256, 256]
+    head_dropout: float = 0.0  # DeepI2P: dropout after each hidden layer of head_hidden
+
+
+@dataclass(frozen=True)
+class NetworkOptions:
+    """The validated switches of :class:`ModelConf` (see there)."""
+
+    point_init: str = "default"
+    head_bias: bool = True
+    skip_mode: str = "bilinear"
+    head_hidden: tuple[int, ...] = ()
+    head_dropout: float = 0.0
+
+
+def _get(conf: Any, key: str, default: Any) -> Any:
+    """``conf.key``, or ``default`` where the config has no such key (a model config saved
+    before the key existed)."""
+    if isinstance(conf, dict):
+        return conf.get(key, default)
+    try:
+        value = getattr(conf, key)
+    except (AttributeError, KeyError):
+        return default
+    return default if value is None else value
+
+
+def network_options(conf: Any) -> NetworkOptions:
+    """Read and check the switches of a model config; a bad value raises a ValueError naming
+    the valid ones."""
+    point_init = str(_get(conf, "point_init", "default"))
+    if point_init not in POINT_INITS:
+        raise ValueError(f"point_init must be one of {', '.join(POINT_INITS)}; "
+                         f"got {point_init!r}")
+    skip_mode = str(_get(conf, "skip_mode", "bilinear"))
+    if skip_mode not in SKIP_MODES:
+        raise ValueError(f"skip_mode must be one of {', '.join(SKIP_MODES)}; got {skip_mode!r}")
+    head_bias = _get(conf, "head_bias", True)
+    if not isinstance(head_bias, bool):
+        raise ValueError(f"head_bias must be true or false; got {head_bias!r}")
+    hidden = list(_get(conf, "head_hidden", []))
+    if any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in hidden):
+        raise ValueError(f"head_hidden must be a list of positive widths; got {hidden!r}")
+    dropout = _get(conf, "head_dropout", 0.0)
+    if isinstance(dropout, bool) or not isinstance(dropout, (int, float)) or \
+            not 0.0 <= float(dropout) < 1.0:
+        raise ValueError(f"head_dropout must be a probability in [0, 1); got {dropout!r}")
+    return NetworkOptions(point_init=point_init, head_bias=head_bias, skip_mode=skip_mode,
+                          head_hidden=tuple(int(h) for h in hidden), head_dropout=float(dropout))

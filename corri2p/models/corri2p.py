@@ -8,9 +8,11 @@ from typing import Any
 import torch
 from torch import nn
 
+from .conf import network_options
 from .decoders import ImageDecoder, PointDecoder
 from .fusion import CrossFusion
 from .heads import FeatureHead, ScoreHead
+from .init import apply_point_init
 from .pointnet import SONetEncoder, sample_nodes
 from .registry import register_model
 from .resnet import ResNetEncoder
@@ -66,11 +68,17 @@ class CorrI2P(nn.Module):
     - ``img_feat`` (B, c, H/4, W/4) unit descriptors, ``img_score`` (B, H/4, W/4) in (0, 1);
     - ``pc_feat`` (B, c, N) unit descriptors, ``pc_score`` (B, N) in (0, 1);
     - ``node_a``, ``node_b`` the nodes used.
+
+    Switches of the config (:class:`~corri2p.models.conf.ModelConf`): ``point_init`` (the point
+    encoder, the point-side attention I2PAF and the point decoder), ``head_bias`` (the last
+    convolution of the four heads), ``skip_mode`` (the /2 image skip); ``head_hidden`` and
+    ``head_dropout`` are DeepI2P's and ignored here.
     """
 
     def __init__(self, conf: Any):
         super().__init__()
         self.conf = conf
+        self.options = opts = network_options(conf)
         self.image_hw = (int(conf.image_hw[0]), int(conf.image_hw[1]))
         if conf.stride != 4:
             raise ValueError("CorrI2P decodes to stride 4 only")
@@ -82,13 +90,21 @@ class CorrI2P(nn.Module):
         self.fusion = CrossFusion(img_ch, pc_ch, self.image_hw, pe.num_node_a, pe.num_node_b,
                                   mode=conf.fusion.mode, hidden=conf.fusion.hidden)
         fused = conf.fusion.mode != "none"
-        self.img_decoder = ImageDecoder(img_ch, pc_ch, fused=fused)
+        self.img_decoder = ImageDecoder(img_ch, pc_ch, fused=fused, skip_mode=opts.skip_mode)
         self.pc_decoder = PointDecoder(pc_ch, img_ch, fused=fused, k_interp=pe.k_interp)
         c_img, c_pc = self.img_decoder.out_ch, self.pc_decoder.out_ch
-        self.img_feat_head = FeatureHead(c_img, conf.feature_dim, spatial=True)
-        self.img_score_head = ScoreHead(c_img, spatial=True)
-        self.pc_feat_head = FeatureHead(c_pc, conf.feature_dim, spatial=False)
-        self.pc_score_head = ScoreHead(c_pc, spatial=False)
+        hb = opts.head_bias
+        self.img_feat_head = FeatureHead(c_img, conf.feature_dim, spatial=True, bias=hb)
+        self.img_score_head = ScoreHead(c_img, spatial=True, bias=hb)
+        self.pc_feat_head = FeatureHead(c_pc, conf.feature_dim, spatial=False, bias=hb)
+        self.pc_score_head = ScoreHead(c_pc, spatial=False, bias=hb)
+        apply_point_init(self.point_layers(), opts.point_init)
+
+    def point_layers(self) -> list[nn.Module]:
+        """The layers the official code builds from ``layers_pc.py`` (He-normal there): the
+        SO-Net encoder, the point-side attention (I2PAF logits) and the point decoder; not the
+        heads (plain ``nn.Conv1d`` there)."""
+        return [m for m in (self.pc_encoder, self.fusion.i2p, self.pc_decoder) if m is not None]
 
     def forward(self, batch: dict, generator: torch.Generator | None = None
                 ) -> dict[str, torch.Tensor]:

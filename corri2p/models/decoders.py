@@ -7,10 +7,29 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from .conf import SKIP_MODES
 from .layers import UpBlock, mlp1d
 from .pointnet.ops import interpolate_features, knn
 
-__all__ = ["ImageDecoder", "PointDecoder"]
+__all__ = ["ImageDecoder", "PointDecoder", "resize_skip"]
+
+
+def resize_skip(x: torch.Tensor, size: tuple[int, int], mode: str = "bilinear") -> torch.Tensor:
+    """Resize the /2 image map ``x`` (B, C, h2, w2) to the /4 grid ``size`` (B, C, h4, w4).
+
+    - ``bilinear``: ``F.interpolate(..., mode="bilinear", align_corners=False)``; for an exact
+      halving, the mean of each 2x2 block (source coordinate ``2i + 0.5``);
+    - ``nearest``: ``F.interpolate(..., mode="nearest")``, source index ``floor(i h2 / h4)``;
+      for an exact halving the pixel ``(2i, 2j)``, which is what the official code's
+      ``F.interpolate(s2, scale_factor=0.5)`` (default mode nearest) takes. (The official call
+      gives ``floor(h2 / 2)`` rows, so it only runs where ``h2`` is even; here the size is the
+      /4 map's, ``ceil(h2 / 2)``, for any input.)
+    """
+    if mode not in SKIP_MODES:
+        raise ValueError(f"skip_mode must be one of {', '.join(SKIP_MODES)}; got {mode!r}")
+    if mode == "nearest":
+        return F.interpolate(x, size=size, mode="nearest")
+    return F.interpolate(x, size=size, mode="bilinear", align_corners=False)
 
 
 class ImageDecoder(nn.Module):
@@ -20,12 +39,18 @@ class ImageDecoder(nn.Module):
     Args:
         img_ch: channels of the image encoder maps; pc_ch: of the point encoder.
         fused: whether weighted point features come in (False for fusion ``none``).
+        skip_mode: how ``F_I^2`` is brought to the /4 grid, :func:`resize_skip`.
     Forward: image dict, P2IAF output (or None) -> (B, C_s4, H/4, W/4).
     """
 
-    def __init__(self, img_ch: dict, pc_ch: dict, fused: bool = True):
+    def __init__(self, img_ch: dict, pc_ch: dict, fused: bool = True,
+                 skip_mode: str = "bilinear"):
         super().__init__()
+        if skip_mode not in SKIP_MODES:
+            raise ValueError(f"skip_mode must be one of {', '.join(SKIP_MODES)}; "
+                             f"got {skip_mode!r}")
         self.fused = fused
+        self.skip_mode = skip_mode
         wb = pc_ch["node_b"] if fused else 0
         wa = pc_ch["node_a"] if fused else 0
         c4, c8, c16, c32 = img_ch["s4"], img_ch["s8"], img_ch["s16"], img_ch["s32"]
@@ -41,8 +66,8 @@ class ImageDecoder(nn.Module):
             s16 = torch.cat((to_image["s16"], s16), dim=1)
         x = self.up16(s32, s16)
         x = self.up8(x, img["s8"])
-        s4 = torch.cat((img["s4"], F.interpolate(img["s2"], size=img["s4"].shape[-2:],
-                                                 mode="bilinear", align_corners=False)), dim=1)
+        s4 = torch.cat((img["s4"], resize_skip(img["s2"], tuple(img["s4"].shape[-2:]),
+                                               self.skip_mode)), dim=1)
         return self.up4(x, s4)
 
 
@@ -57,11 +82,15 @@ class PointDecoder(nn.Module):
         pc_ch: point encoder channels; img_ch: image encoder channels.
         fused: whether image information comes in (False for fusion ``none``: neither the
             weighted image features nor the image global feature).
+        point_pn: False leaves out the last per-point PointNet: the output is then its input,
+            ``[interp_a->p, interp_b->p, first, second]`` (2Ca + Cg + Ca/2 + Ca channels, 736
+            at the paper size), for a classifier that takes its place (DeepI2P's own layout).
     Forward: points (B, N, 3), point dict, I2PAF output (or None), image global (B, Cig) ->
-        (B, 2Ca, N).
+        (B, out_ch, N), ``out_ch`` 2Ca (or the 2Ca + Cg + 3Ca/2 above).
     """
 
-    def __init__(self, pc_ch: dict, img_ch: dict, fused: bool = True, k_interp: int = 3):
+    def __init__(self, pc_ch: dict, img_ch: dict, fused: bool = True, k_interp: int = 3,
+                 point_pn: bool = True):
         super().__init__()
         self.fused = fused
         self.k_interp = int(k_interp)
@@ -70,9 +99,9 @@ class PointDecoder(nn.Module):
         img_a = img_ch["s16"] if fused else 0
         self.node_b_pn = mlp1d(cb + cg + img_b, [2 * cg, cg, cg], last_act=False)
         self.node_a_pn = mlp1d(ca + cg + img_a, [cg, 2 * ca, 2 * ca], last_act=False)
-        self.point_pn = mlp1d(2 * ca + cg + pc_ch["first"] + pc_ch["second"],
-                              [4 * ca, 4 * ca, 2 * ca])
-        self.out_ch = 2 * ca
+        cat_ch = 2 * ca + cg + pc_ch["first"] + pc_ch["second"]
+        self.point_pn = mlp1d(cat_ch, [4 * ca, 4 * ca, 2 * ca]) if point_pn else None
+        self.out_ch = 2 * ca if point_pn else cat_ch
 
     def forward(self, points: torch.Tensor, pc: dict, to_points: dict | None,
                 img_global: torch.Tensor | None) -> torch.Tensor:
@@ -95,4 +124,4 @@ class PointDecoder(nn.Module):
         feats = torch.cat((interpolate_features(points, node_a, up_a, pa_idx),
                            interpolate_features(points, node_b, up_b, pb_idx),
                            pc["first"], pc["second"]), dim=1)
-        return self.point_pn(feats)
+        return feats if self.point_pn is None else self.point_pn(feats)

@@ -13,31 +13,37 @@ from torch import nn
 __all__ = ["mlp1d", "mlp2d", "ResidualConv", "UpBlock"]
 
 
-def _mlp(conv, norm, in_ch: int, channels: Sequence[int], last_act: bool,
-         bias: bool) -> nn.Sequential:
+def _mlp(conv, norm, in_ch: int, channels: Sequence[int], last_act: bool, bias: bool,
+         last_bias: bool = True, dropout: float = 0.0) -> nn.Sequential:
     layers: list[nn.Module] = []
     prev = in_ch
     for i, c in enumerate(channels):
         last = i == len(channels) - 1
         act = (not last) or last_act
-        layers.append(conv(prev, c, 1, bias=bias or not act))
+        layers.append(conv(prev, c, 1, bias=bias or (not act and last_bias)))
         if act:
             layers += [norm(c), nn.ReLU(inplace=True)]
+            if dropout > 0:
+                layers.append(nn.Dropout(dropout))
         prev = c
     return nn.Sequential(*layers)
 
 
 def mlp1d(in_ch: int, channels: Sequence[int], last_act: bool = True,
-          bias: bool = False) -> nn.Sequential:
+          bias: bool = False, last_bias: bool = True, dropout: float = 0.0) -> nn.Sequential:
     """A shared per-point MLP (PointNet): 1x1 Conv1d + BatchNorm + ReLU per layer,
-    ``(B, in_ch, N) -> (B, channels[-1], N)``; the last layer is linear unless ``last_act``."""
-    return _mlp(nn.Conv1d, nn.BatchNorm1d, in_ch, channels, last_act, bias)
+    ``(B, in_ch, N) -> (B, channels[-1], N)``; the last layer is linear unless ``last_act``.
+
+    Convolutions followed by BatchNorm have a bias only with ``bias``; a linear last layer has
+    one unless ``last_bias`` is False. ``dropout > 0`` adds ``nn.Dropout(dropout)`` after each
+    ReLU (none after a linear last layer)."""
+    return _mlp(nn.Conv1d, nn.BatchNorm1d, in_ch, channels, last_act, bias, last_bias, dropout)
 
 
 def mlp2d(in_ch: int, channels: Sequence[int], last_act: bool = True,
-          bias: bool = False) -> nn.Sequential:
+          bias: bool = False, last_bias: bool = True, dropout: float = 0.0) -> nn.Sequential:
     """The 2-D version of :func:`mlp1d` (1x1 Conv2d), ``(B, C, H, W)`` or ``(B, C, M, k)``."""
-    return _mlp(nn.Conv2d, nn.BatchNorm2d, in_ch, channels, last_act, bias)
+    return _mlp(nn.Conv2d, nn.BatchNorm2d, in_ch, channels, last_act, bias, last_bias, dropout)
 
 
 class ResidualConv(nn.Module):

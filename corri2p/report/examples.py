@@ -32,8 +32,8 @@ def overlap_examples(results: Sequence, test_file: Path, out: Path, k: int = 3) 
 
     preds = {}
     for r in results:
-        if (r.spec.source == "method" and r.predictions is not None
-                and Path(r.predictions).exists()):
+        if (r.spec.source == "method" and r.spec.protocol == "corrected"
+                and r.predictions is not None and Path(r.predictions).exists()):
             preds[r.spec.name] = (r.spec.label, read_predictions(r.predictions))
     overlap = [(n, lab, p) for n, (lab, p) in preds.items()
                if "img_overlap" in p.extra or "pc_overlap" in p.extra][:3]

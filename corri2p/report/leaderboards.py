@@ -46,7 +46,9 @@ def write_table(table: Table, out: Path, protocol: dict[str, Any]) -> list[Path]
     if len(table.md):
         shown = table.md.map(lambda v: v.replace("|", "\\|") if isinstance(v, str) else v)
         body = shown.to_markdown(index=False, disable_numparse=True)
-        text = (f"# {title}\n\n{card(protocol, _points_card(table, protocol))}\n\n{body}\n\n"
+        evaluations = list(table.csv["evaluation"]) if "evaluation" in table.csv else ()
+        text = (f"# {title}\n\n{card(protocol, _points_card(table, protocol), evaluations)}"
+                f"\n\n{body}\n\n"
                 f"{table.note} All columns: [{csv.name}]({csv.name}).\n")
     else:
         text = f"# {title}\n\n_no method of this table was run_\n"

@@ -128,7 +128,7 @@ def _folder_section(folder: Path, root: Path) -> str:
         methods = [r for r in results if r.spec.source == "method"]
         submitted = [r for r in results if r.spec.source == "submission"]
         skipped = (run.get("skipped_frames") or {}).get("frames", [])
-        info = [_inline_md(card(protocol)),
+        info = [_inline_md(card(protocol, evaluations=[r.spec.protocol for r in results])),
                 f"Methods run: {len(methods)}; test pairs: "
                 f"{results[0].scores.summary['n_pairs'] if results else 0}; skipped frames: "
                 f"{len(skipped)}."]

@@ -10,7 +10,8 @@ from typing import Any
 from ..eval.results import Entry
 from ..eval.score import Scores
 
-__all__ = ["RowSource", "MethodResult", "zoo_display", "rows_of"]
+__all__ = ["RowSource", "MethodResult", "PROTOCOL_ORDER", "split_name", "legend_label",
+           "zoo_display", "rows_of"]
 
 
 @dataclass(frozen=True)
@@ -24,6 +25,7 @@ class RowSource:
     table: dict[str, Any] = field(default_factory=dict)
     paper: dict[str, Any] = field(default_factory=dict)
     source: str = "method"
+    protocol: str = "corrected"  # the evaluation protocol the row ran under
 
 
 @dataclass
@@ -34,6 +36,13 @@ class MethodResult:
     predictions: Path | None = None
 
 
+def legend_label(r: MethodResult) -> str:
+    """A row's label in a figure legend: ``CorrI2P (official)`` under a protocol other than
+    ``corrected``."""
+    proto = r.spec.protocol
+    return r.spec.label if proto == "corrected" else f"{r.spec.label} ({proto})"
+
+
 def zoo_display() -> dict[str, dict[str, Any]]:
     """``corri2p/report/zoo.yaml``: per zoo method, ``label``, ``rows`` and ``paper``."""
     import yaml
@@ -42,14 +51,31 @@ def zoo_display() -> dict[str, dict[str, Any]]:
     return yaml.safe_load(path.read_text()) or {}
 
 
+PROTOCOL_ORDER = ("corrected", "official")
+
+
+def split_name(name: str) -> tuple[str, str]:
+    """A row's method config and protocol: ``"corri2p@official"`` -> ``("corri2p",
+    "official")``, a plain name -> ``(name, "corrected")``."""
+    base, _, proto = name.partition("@")
+    return base, proto or "corrected"
+
+
 def rows_of(entries: list[Entry], test_set: str | None, protocol: dict[str, Any] | None = None
             ) -> tuple[list[MethodResult], list[str]]:
-    """The rows of ``entries`` in the zoo's order (then the others in theirs), and a note for
-    each submission left out because it was made on another test set."""
+    """The rows of ``entries`` in the zoo's order (then the others in theirs), each method's
+    protocols in :data:`PROTOCOL_ORDER`, and a note for each submission left out because it was
+    made on another test set. The paper's numbers go with a method's ``official`` row (the
+    tables show them beside a corrected row only when that method has no official row there)."""
     zoo = zoo_display()
     order = {name: i for i, name in enumerate(zoo)}
-    entries = sorted(entries, key=lambda e: (e.source == "submission",
-                                             order.get(e.name, len(order))))
+
+    def rank(e: Entry) -> tuple:
+        base, proto = split_name(e.name)
+        p = PROTOCOL_ORDER.index(proto) if proto in PROTOCOL_ORDER else len(PROTOCOL_ORDER)
+        return (e.source == "submission", order.get(base, len(order)), p)
+
+    entries = sorted(entries, key=rank)
     out, stale = [], []
     for e in entries:
         made_on = e.info.get("protocol") or {}
@@ -58,7 +84,9 @@ def rows_of(entries: list[Entry], test_set: str | None, protocol: dict[str, Any]
                 for k in ("points", "image")):
             stale.append(e.name)  # another test set, or the same pairs at another profile
             continue
-        d = zoo.get(e.name, {}) if e.source == "method" else {}
+        base, proto = split_name(e.name) if e.source == "method" else (e.name, "corrected")
+        proto = str(e.info.get("evaluation", proto))
+        d = zoo.get(base, {}) if e.source == "method" else {}
         label = d.get("label", e.label)
         table = d.get("rows", {})
         if e.source == "submission":
@@ -66,7 +94,8 @@ def rows_of(entries: list[Entry], test_set: str | None, protocol: dict[str, Any]
             table = {"table5": {"pc": label, "img": label}}
         elif not d:
             table = {"table5": {"pc": label, "img": label}}
-        spec = RowSource(e.name, label, tuple(e.groups), table, d.get("paper", {}), e.source)
+        spec = RowSource(e.name, label, tuple(e.groups), table, d.get("paper", {}), e.source,
+                         proto)
         pred = Path(e.predictions) if e.predictions else None
         out.append(MethodResult(spec, e.scores, e.attrs, pred))
     return out, stale

@@ -36,6 +36,8 @@ TABLES = {
     "table5_overlap": "Table V: overlap detection",
 }
 EVALUATION = "corrected (this suite's; docs/METHODS.md)"
+EVALUATIONS = {"corrected": "corrected (this suite's)",
+               "official": "official (the official code's)"}
 BIG = 1000.0  # medians beyond this print as "> 1000"
 
 
@@ -76,12 +78,31 @@ def _paper(paper: dict[str, Any], key: str) -> tuple[float, float]:
     return (float(v[0]), float(v[1])) if v else (float("nan"), float("nan"))
 
 
-def card(protocol: dict[str, Any], points: str | None = None) -> str:
-    """The protocol, stated once above a table."""
+def card(protocol: dict[str, Any], points: str | None = None,
+         evaluations: Sequence[str] = ("corrected",)) -> str:
+    """The protocol, stated once above a table (``evaluations``: the evaluation protocols of
+    its rows; more than one gets a ``protocol`` column)."""
     pts = points or f"{protocol.get('points')} stored per cloud"
+    ev = sorted(set(evaluations), key=lambda p: (p != "corrected", p)) or ["corrected"]
+    if len(ev) == 1:
+        evaluation = f"{EVALUATIONS.get(ev[0], ev[0])}; docs/METHODS.md"
+    else:
+        evaluation = ("per row (`protocol`: " + ", ".join(EVALUATIONS.get(e, e) for e in ev)
+                      + "; docs/METHODS.md \"Two protocols\")")
     return (f"**Protocol**: dataset `{protocol['dataset']}` · perturbation "
             f"{protocol['perturbation']} · image {protocol['image']} · points {pts} · profile "
-            f"`{protocol['profile']}` · evaluation {EVALUATION}.")
+            f"`{protocol['profile']}` · evaluation {evaluation}.")
+
+
+def paper_numbers(r: MethodResult, rows: Sequence[MethodResult], group: str) -> dict[str, Any]:
+    """The paper's numbers for row ``r`` of a table of ``rows``: beside the method's official
+    row, or beside its corrected row when the table has no official row of it."""
+    if r.spec.protocol == "official":
+        return r.spec.paper
+    base = r.spec.name.partition("@")[0]
+    has_official = any(o.spec.protocol == "official" and o.spec.name.partition("@")[0] == base
+                       and group in o.spec.groups for o in rows)
+    return {} if has_official else r.spec.paper
 
 
 # --- accuracy tables (I-III) ------------------------------------------------------------------
@@ -110,15 +131,14 @@ def _accuracy_csv(r: MethodResult, paper: dict[str, Any]) -> dict[str, Any]:
 
 
 def _accuracy_md(c: dict[str, Any], median_one_col: bool) -> dict[str, str]:
+    prte = fmt_pm(c["paper RTE mean (m)"], c["paper RTE std (m)"])
+    prre = fmt_pm(c["paper RRE mean (deg)"], c["paper RRE std (deg)"])
     out = {
         "succ. (5 m, 10°)": fmt_pct(c["succ. rate (5 m, 10°)"]),
         "acc. (2 m, 5°)": fmt_pct(c["acc. (2 m, 5°)"]),
         "RTE succ. (m)": fmt_pm(c["RTE succ. mean (m)"], c["RTE succ. std (m)"]),
         "RRE succ. (°)": fmt_pm(c["RRE succ. mean (deg)"], c["RRE succ. std (deg)"]),
-        "paper RTE (m)": fmt_pm(c["paper RTE mean (m)"], c["paper RTE std (m)"]).replace(
-            "n/a", ""),
-        "paper RRE (°)": fmt_pm(c["paper RRE mean (deg)"], c["paper RRE std (deg)"]).replace(
-            "n/a", ""),
+        "paper RTE m / RRE °": "" if prte == "n/a" else f"{prte} / {prre}",
     }
     med_t, med_r = fmt_num(c["RTE median all (m)"]), fmt_num(c["RRE median all (deg)"])
     if median_one_col:
@@ -133,7 +153,7 @@ def _protocol_cols(r: MethodResult, protocol: dict[str, Any]) -> dict[str, Any]:
     return {"dataset": protocol["dataset"], "perturbation": protocol["perturbation"],
             "points": r.attrs.get("num_points", protocol.get("points")),
             "image": protocol["image"], "profile": protocol["profile"],
-            "evaluation": "corrected"}
+            "evaluation": r.spec.protocol}
 
 
 def _accuracy_table(name: str, results: Sequence[MethodResult], protocol: dict[str, Any],
@@ -141,16 +161,18 @@ def _accuracy_table(name: str, results: Sequence[MethodResult], protocol: dict[s
                     median_one_col: bool, sort: str | None = None) -> Table:
     """``lead(r)`` gives the leading (CSV, Markdown) columns of a row."""
     csv_rows, md_rows = [], []
-    for r in results:
-        if group not in r.spec.groups:
-            continue
-        paper = r.spec.paper.get(protocol["paper_key"], {})
+    rows = [r for r in results if group in r.spec.groups]
+    mixed = len({r.spec.protocol for r in rows}) > 1 or group == "table1"
+    for r in rows:
+        paper = paper_numbers(r, rows, group).get(protocol["paper_key"], {})
         if group != "table1":
             paper = paper.get(group, {})
         lead_csv, lead_md = lead(r)
         c = _accuracy_csv(r, paper)
-        csv_rows.append({**lead_csv, **c, "method id": r.spec.name, "source": r.spec.source,
-                         **_protocol_cols(r, protocol)})
+        csv_rows.append({**lead_csv, "protocol": r.spec.protocol, **c, "method id": r.spec.name,
+                         "source": r.spec.source, **_protocol_cols(r, protocol)})
+        if mixed:
+            lead_md = {**lead_md, "protocol": r.spec.protocol}
         md_rows.append({**lead_md, **_accuracy_md(c, median_one_col)})
     csv, md = pd.DataFrame(csv_rows), pd.DataFrame(md_rows)
     if sort and len(csv):
@@ -159,7 +181,8 @@ def _accuracy_table(name: str, results: Sequence[MethodResult], protocol: dict[s
     note = ("`succ.`: RTE < 5 m and RRE < 10° over all test pairs (the paper's success rate); "
             "`acc.`: RTE < 2 m and RRE < 5°; RTE / RRE mean ± std over the successful pairs "
             "(the paper's Table I columns), beside the CorrI2P paper's numbers on the real "
-            "dataset; medians over all pairs; `no pose`: pairs without an estimate (none, "
+            "dataset (beside the `official` row of a method that has one); medians over all "
+            "pairs; `no pose`: pairs without an estimate (none, "
             "rejected or malformed). The CSV adds the bootstrap 95 % intervals of both rates "
             "and the all-pairs means (official code), which failed pairs dominate.")
     return Table(name, csv, md, note)
@@ -197,11 +220,11 @@ def _table3(results, protocol) -> Table:
 
 def _table4(results, protocol) -> Table:
     csv_rows, md_rows = [], []
-    for r in results:
-        if "table4" not in r.spec.groups:
-            continue
+    rows = [r for r in results if "table4" in r.spec.groups]
+    mixed = len({r.spec.protocol for r in rows}) > 1
+    for r in rows:
         a, s = r.attrs, r.scores.summary
-        paper = r.spec.paper.get("kitti", {}).get("table4", {})
+        paper = paper_numbers(r, rows, "table4").get("kitti", {}).get("table4", {})
 
         def num(key: str, scale: float = 1.0, a: dict = a) -> float:
             return float(a[key]) * scale if key in a else float("nan")
@@ -223,7 +246,7 @@ def _table4(results, protocol) -> Table:
             return fmt_num(ours, digits, 1e9) + p
 
         md_rows.append({
-            "method": c["method"],
+            "method": c["method"], **({"protocol": r.spec.protocol} if mixed else {}),
             "size MB (paper)": both(c["network size (MB)"], paper.get("size_mb"), 2),
             "GFLOPs (paper)": both(c["FLOPs (G)"], paper.get("gflops"), 3),
             "inference ms (paper)": both(c["inference (ms)"], paper.get("infer_ms"), 2),
@@ -243,9 +266,9 @@ def _table4(results, protocol) -> Table:
 
 def _table5(results, protocol) -> Table:
     csv_rows, md_rows = [], []
-    for r in results:
-        if "table5" not in r.spec.groups:
-            continue
+    rows = [r for r in results if "table5" in r.spec.groups]
+    mixed = len({r.spec.protocol for r in rows}) > 1
+    for r in rows:
         t = r.spec.table.get("table5", {})
         for side in ("pc", "img"):
             label = t.get(side)
@@ -253,7 +276,7 @@ def _table5(results, protocol) -> Table:
             if label is None or key not in r.scores.summary:
                 continue
             o = r.scores.summary[key]
-            paper = r.spec.paper.get("kitti", {}).get("table5", {}).get(side)
+            paper = paper_numbers(r, rows, "table5").get("kitti", {}).get("table5", {}).get(side)
             p = paper or (float("nan"),) * 3
             csv_rows.append({"side": side.upper(), "method": label, "recall": o["recall"],
                              "precision": o["precision"], "F2": o["f2"],
@@ -261,6 +284,7 @@ def _table5(results, protocol) -> Table:
                              "method id": r.spec.name, "source": r.spec.source,
                              **_protocol_cols(r, protocol)})
             md_rows.append({"side": side.upper(), "method": label,
+                            **({"protocol": r.spec.protocol} if mixed else {}),
                             "recall": fmt_num(o["recall"], 3), "precision":
                             fmt_num(o["precision"], 3), "F2": fmt_num(o["f2"], 3),
                             "paper recall": fmt_num(p[0], 3).replace("n/a", ""),
@@ -268,7 +292,8 @@ def _table5(results, protocol) -> Table:
                             "paper F2": fmt_num(p[2], 3).replace("n/a", "")})
     csv, md = pd.DataFrame(csv_rows), pd.DataFrame(md_rows)
     if len(csv):
-        order = csv.sort_values(["side", "method"], ascending=[False, True]).index
+        order = csv.sort_values(["side", "method", "evaluation"],
+                                ascending=[False, True, True]).index
         csv, md = csv.loc[order], md.loc[order]
     note = ("Per point (PC) and per output-grid cell (IMG): recall, precision and F2 of the "
             "predicted overlap against the ground-truth overlap, averaged over test pairs; the "

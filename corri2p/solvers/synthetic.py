@@ -31,6 +31,7 @@ __all__ = [
     "K_IMAGE",
     "make_correspondence_problem",
     "make_classification_problem",
+    "make_grid_problem",
     "SyntheticCase",
 ]
 
@@ -115,3 +116,34 @@ def make_classification_problem(
     labels = np.where(flip, ~truth, truth)
     return SyntheticCase(ClassificationProblem(pts_pc, labels.astype(np.float64), K, W, H),
                          T_cam_pc, truth)
+
+
+def make_grid_problem(
+    rng: np.random.Generator,
+    stride: int,
+    wrong_ratio: float = 0.0,
+    n: int = 3000,
+    K: np.ndarray = K_IMAGE,
+    size: tuple[int, int] = SIZE_IMAGE,
+    z_range: tuple[float, float] = (3.0, 60.0),
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Perfect grid labels (what a perfect Grid Cls. network, or CorrI2P matching every point
+    to the cell it falls in, would give): ``n`` points seen at pixels uniform over the image of
+    ``K`` at depths ``U(z_range)``, moved into frame pc by the protocol's random ground-plane
+    transform, each labelled with the index ``(col, row)`` of the ``stride``-pixel cell it
+    falls in (``col = floor((u + 0.5) / stride)``, the pixel-centre convention of ``K``);
+    ``wrong_ratio`` of them get a uniformly random cell instead.
+
+    Returns (cells (n, 2) float64 column, row; xyz (n, 3) in frame pc; T_cam_pc (4, 4)).
+    Solve with ``K_cell = grid_intrinsics(K, stride, convention)``.
+    """
+    W, H = size
+    uv = rng.uniform([-0.5, -0.5], [W - 0.5, H - 0.5], size=(n, 2))
+    z = rng.uniform(*z_range, size=n)
+    X_cam = (np.c_[uv, np.ones(n)] @ np.linalg.inv(K).T) * z[:, None]
+    T_pc_cam = random_ground_plane_transform(rng)
+    w, h = W // stride, H // stride
+    cells = np.minimum(np.floor((uv + 0.5) / stride), [w - 1, h - 1])
+    wrong = rng.random(n) < wrong_ratio
+    cells[wrong] = np.c_[rng.integers(0, w, wrong.sum()), rng.integers(0, h, wrong.sum())]
+    return cells, transform_points(T_pc_cam, X_cam), se3_inverse(T_pc_cam)

@@ -47,7 +47,7 @@ class ValConf:
 @dataclass
 class TrainConf:
     """The paper profile / official code: 25 epochs, batch 24, Adam 1e-3 x0.25 every 5 epochs
-    (floor 1e-5), colour jitter, every stored point (40960)."""
+    (floor 1e-5), colour jitter, 40960 points of the 81920 the paper preset stores."""
 
     family: str = "corri2p"
     profile: str = "paper"
@@ -55,7 +55,11 @@ class TrainConf:
     train_file: str = "train.h5"
     test_file: str = "test.h5"
     out: str = ""  # run folder; default outputs/train/<family>-<profile>-<conf hash>
-    num_points: int = 0  # 0: every stored point
+    num_points: int = 40960  # points the network sees (0: every stored point)
+    # which of the stored points a training read gives the network: `fixed` (corrected: one
+    # subset per pair, the one the test loader uses) | `per_read` (official: a fresh random
+    # subset every time a pair is read, seeded by seed, pair and epoch)
+    point_subset: str = "fixed"
     redraw_transform: bool = True  # a new random ground-plane transform per training item
     epochs: int = 25
     batch_size: int = 24  # per process
@@ -63,6 +67,9 @@ class TrainConf:
     lr_gamma: float = 0.25
     lr_step_epochs: int = 5
     lr_min: float = 1e-5
+    # step: lr gamma^floor(e / step) | official: x gamma after each epoch e % step == 0, e > 0
+    # (step + 1 epochs at lr first); both floored at lr_min (trainer.lr_factor)
+    lr_schedule: str = "step"
     num_workers: int = 4
     seed: int = 0
     device: str = "auto"  # auto | cpu | cuda

@@ -7,7 +7,9 @@
 config needs ``image_hw`` (the crop the data loader makes); the loss's ``parts`` may hold
 ``desc`` and ``det`` (logged per epoch).
 
-Adam with a step schedule ``lr_e = max(lr gamma^floor(e / step), lr_min)``; colour jitter;
+Adam with a step schedule ``lr_e = max(lr gamma^floor(e / step), lr_min)`` (``lr_schedule``
+``step``) or the official code's (``official``: x gamma after every epoch ``e % step == 0, e >
+0``, so ``step + 1`` epochs at lr first; :func:`lr_factor`); colour jitter;
 one checkpoint per epoch (``checkpoint.pt``: model, optimizer, scheduler, RNG states, history),
 written atomically; ``resume`` continues a killed run from its last checkpoint and reaches the
 same weights as an uninterrupted run (all randomness of an epoch derives from
@@ -42,7 +44,8 @@ from .augment import color_jitter
 from .checkpoint import atomic_save, load_checkpoint, rng_state, set_rng_state, state_digest
 from .dist import cleanup_distributed, pick_device, setup_distributed
 
-__all__ = ["train", "train_identity", "run_folder", "lr_factor", "read_log"]
+__all__ = ["train", "train_identity", "run_folder", "lr_factor", "LR_SCHEDULES",
+           "check_lr_schedule", "read_log"]
 
 # keys that do not change what is trained (left out of the run hash and the resume check)
 _RUN_KEYS = ("out", "resume", "progress", "stop_after_epochs", "num_workers", "threads", "data",
@@ -67,9 +70,43 @@ def run_folder(conf: DictConfig) -> Path:
                                       f"{conf_hash(train_identity(conf))}")
 
 
-def lr_factor(epoch: int, gamma: float, step: int, lr: float, lr_min: float) -> float:
-    """``max(gamma^floor(epoch / step), lr_min / lr)``."""
-    return max(gamma ** (epoch // max(step, 1)), lr_min / lr)
+LR_SCHEDULES = ("step", "official")
+
+
+def check_lr_schedule(schedule: str) -> str:
+    """``schedule`` if it is one of :data:`LR_SCHEDULES`, else a :class:`Corri2pError` naming
+    them."""
+    if schedule not in LR_SCHEDULES:
+        raise Corri2pError(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}; "
+                           f"got {schedule!r}")
+    return schedule
+
+
+def lr_factor(epoch: int, gamma: float, step: int, lr: float, lr_min: float,
+              schedule: str = "step") -> float:
+    """The lr of (0-based) ``epoch`` over ``lr``, floored at ``lr_min / lr``:
+
+    - ``step``: ``max(gamma^floor(epoch / step), lr_min / lr)``;
+    - ``official`` (official CorrI2P ``train.py``: ``lr *= gamma`` at the end of every epoch
+      with ``epoch % step == 0 and epoch > 0``, floored at ``min_lr``):
+      ``max(gamma^n, lr_min / lr)``, ``n = floor((epoch - 1) / step)`` for ``epoch >= 1``, 0
+      for epoch 0; with step 5 epochs 0..5 run at lr, 6..10 at lr gamma, 11..15 at lr gamma^2.
+    """
+    step = max(int(step), 1)
+    if schedule == "step":
+        n = epoch // step
+    elif schedule == "official":
+        n = (epoch - 1) // step if epoch > 0 else 0
+    else:
+        raise ValueError(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}; "
+                         f"got {schedule!r}")
+    return max(gamma ** n, lr_min / lr)
+
+
+def _lr_factor_of(conf: DictConfig, epoch: int) -> float:
+    """:func:`lr_factor` of ``epoch`` under the training config ``conf``."""
+    return lr_factor(epoch, conf.lr_gamma, conf.lr_step_epochs, conf.lr, conf.lr_min,
+                     schedule=conf.get("lr_schedule", "step"))
 
 
 def _to_device(batch: dict, device: torch.device) -> dict:
@@ -86,7 +123,8 @@ def _datasets(conf: DictConfig):
     hw = tuple(conf.model.image_hw)
     n = conf.num_points or None
     train_ds = PairDataset(data / conf.train_file, train=True, crop_hw=hw, num_points=n,
-                           redraw_transform=conf.redraw_transform, seed=conf.seed)
+                           redraw_transform=conf.redraw_transform, seed=conf.seed,
+                           point_subset=conf.point_subset)
     test_path = data / conf.test_file
     test_ds = None
     if conf.val.every_epochs and test_path.is_file():
@@ -109,6 +147,7 @@ def train(conf: DictConfig, family: Any) -> Path:
     if getattr(family, "name", None) != conf.family:
         raise Corri2pError(f"the config is for family {conf.family!r}, not "
                            f"{getattr(family, 'name', family)!r}")
+    check_lr_schedule(conf.get("lr_schedule", "step"))
     if conf.threads:
         torch.set_num_threads(int(conf.threads))
     local_rank = int(os.environ.get("LOCAL_RANK", "0"))
@@ -142,8 +181,7 @@ def _train(conf: DictConfig, family: Any, device: torch.device, info) -> Path:
     torch.manual_seed(conf.seed)
     model = family.build(conf.model).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=conf.lr)
-    sched = torch.optim.lr_scheduler.LambdaLR(
-        opt, lambda e: lr_factor(e, conf.lr_gamma, conf.lr_step_epochs, conf.lr, conf.lr_min))
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda e: _lr_factor_of(conf, e))
     start_epoch, history = 0, []
     if ckpt is not None:
         model.load_state_dict(ckpt["model"])
@@ -214,8 +252,7 @@ def _train(conf: DictConfig, family: Any, device: torch.device, info) -> Path:
                 dist.broadcast(b, 0)
         rec: dict[str, Any] = {
             "epoch": epoch + 1,
-            "lr": conf.lr * lr_factor(epoch, conf.lr_gamma, conf.lr_step_epochs, conf.lr,
-                                      conf.lr_min),
+            "lr": conf.lr * _lr_factor_of(conf, epoch),
             "loss": sums[0].item() / steps, "desc": sums[1].item() / steps,
             "det": sums[2].item() / steps, "samples_per_s": seen / max(elapsed, 1e-9),
             "epoch_s": elapsed,
