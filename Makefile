@@ -12,7 +12,7 @@ APT_PACKAGES := libusb-1.0-0 libgomp1
 # where these cannot be installed
 BROWSER_PACKAGES := chromium chromium-driver
 
-.PHONY: all install system-deps browser-deps test test-slow bench bench-long lint lock clean-bench help
+.PHONY: all install system-deps browser-deps test test-slow bench bench-long bench-reference lint lock clean-bench help
 
 all: help
 
@@ -21,6 +21,7 @@ help:
 	@echo "make test    install if needed, run the test suite (fast part)"
 	@echo "make test-slow  the slow checks: learning, harness end to end, reproducibility across processes"
 	@echo "make bench-long  Tables I and II with 8x the training (2000 steps a network, ~50 min)"
+	@echo "make bench-reference  official DeepI2P rows with the reference solver (40 pairs, after make bench)"
 	@echo "make lint    ruff and the layer contract (import-linter)"
 	@echo "make lock   re-resolve the dependencies into requirements.lock"
 
@@ -87,6 +88,12 @@ bench: install
 PRESET ?= long-2000
 bench-long: install
 	$(PY) benchmark/run.py --preset $(PRESET)
+
+# DeepI2P (2D, 3D) under the official protocol with the faithful reference inverse projection
+# beside the fast solver, on the first 40 synthetic KITTI test pairs (the reference solver takes
+# 20-30 s a pair); reuses `make bench`'s networks: leaderboards/synth-kitti-reference/.
+bench-reference: install
+	$(PY) benchmark/run.py --preset reference
 
 # ruff, and the layer contract of pyproject.toml (tests/test_layers.py checks it in make test)
 lint: install

@@ -29,7 +29,7 @@ def tiny_data(synth_kitti_root, tmp_path_factory):
 
 def _conf(tiny_data, tmp, **kw):
     base = dict(methods=METHODS, data=str(tiny_data), outputs=str(tmp / "outputs"),
-                leaderboards=str(tmp / "lb"),
+                leaderboards=str(tmp / "lb"), protocols=["corrected"],  # both: its own test
                 net={"corri2p": dict(TINY), "deepi2p": dict(TINY),
                      "corri2p_desc": {"epochs": 3}})  # a network this run never trains
     base.update(kw)
@@ -77,6 +77,38 @@ def test_every_table_and_figure(first_run):
     assert "corri2p_desc" not in index  # only the overrides of what ran are stated
     assert {k.rsplit("-", 1)[0] for k in run["network_train_seconds"]} == {"corri2p", "deepi2p"}
     assert all(v > 0 for v in run["network_train_seconds"].values())
+
+
+def test_both_protocols_end_to_end(tiny_data, tmp_path):
+    """Each method under both protocols: its own networks (trained under the protocol's
+    convention), per-pair files and rows; the paper's numbers beside the official rows."""
+    lb = run_benchmark(_conf(tiny_data, tmp_path, protocols=["corrected", "official"]))
+    t1 = pd.read_csv(lb / "table1_registration.csv")
+    assert list(zip(t1["method"], t1["protocol"])) == [
+        ("CorrI2P", "corrected"), ("CorrI2P", "official"), ("Grid Cls. + EPnP", "corrected"),
+        ("Grid Cls. + EPnP", "official")]
+    assert list(t1["method id"]) == ["corri2p", "corri2p@official", "grid_cls_epnp",
+                                     "grid_cls_epnp@official"]
+    paper = dict(zip(t1["method id"], t1["paper RTE mean (m)"]))
+    assert paper["corri2p@official"] == 0.74 and paper["grid_cls_epnp@official"] == 1.07
+    assert pd.isna(paper["corri2p"]) and pd.isna(paper["grid_cls_epnp"])
+    # official: a rejected Grid Cls. pose is the identity, an estimate (never "no pose")
+    assert int(t1.set_index("method id").loc["grid_cls_epnp@official", "no pose"]) == 0
+    for name in ("corri2p@official", "grid_cls_epnp@official"):
+        assert len(pd.read_csv(lb / "per_pair" / f"{name}.csv")) == 6
+    run = json.loads((lb / "run.json").read_text())
+    assert run["protocols"] == ["corrected", "official"]
+    assert len(run["network_train_seconds"]) == 4  # each protocol trains its own networks
+    results = json.loads((lb / "results.json").read_text())
+    assert results["corri2p@official"]["info"]["evaluation"] == "official"
+    from corri2p.eval.predictions import read_predictions
+
+    pred = read_predictions(results["corri2p@official"]["predictions"])
+    assert pred.attrs["protocol"] == "official"
+    assert json.loads(pred.attrs["options"])["cell_convention"] == "corner"
+    header = next(line for line in (lb / "table1_registration.md").read_text().splitlines()
+                  if line.startswith("| method"))
+    assert [c.strip() for c in header.strip("|").split("|")][:2] == ["method", "protocol"]
 
 
 def _mtimes(root: Path) -> dict[str, int]:

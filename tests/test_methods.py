@@ -25,6 +25,7 @@ TINY = ["model.image_encoder.layers=[1,1,1,1]", "model.image_encoder.width=8",
         "model.feature_dim=16", "loss.num_samples=64", "epochs=1", "max_steps_per_epoch=1",
         "batch_size=2", "val.every_epochs=0", "progress=false", "threads=1", "num_workers=0"]
 ZOO = M.load_methods()
+VARIANTS = [(n, p) for n, m in ZOO.items() for p in m.conf.protocols]  # (name, protocol)
 
 
 @pytest.fixture(scope="module")
@@ -43,26 +44,26 @@ def runs(data, tmp_path_factory):
 
     base = tmp_path_factory.mktemp("runs")
     out = {}
-    for m in ZOO.values():
+    for name, protocol in VARIANTS:
+        m = ZOO[name].under(protocol)
         for role in m.networks():
-            name = m.network_name(role)
-            if name not in out:
-                conf = M.network_train_conf(m, "cpu", str(data), [*TINY, f"out={base / name}"],
-                                            role)
-                out[name] = train(conf, m.family)
+            key = (m.network_name(role), protocol)
+            if key not in out:
+                conf = M.network_train_conf(m, "cpu", str(data),
+                                            [*TINY, f"out={base / '-'.join(key)}"], role)
+                out[key] = train(conf, m.family)
     return out
 
 
 def _runs_of(m, runs):
-    return {role: runs[m.network_name(role)] for role in m.networks()}
+    return {role: runs[m.network_name(role), m.protocol] for role in m.networks()}
 
 
 # --- the zoo as configs -----------------------------------------------------------------------
 
 def test_groups_resolve():
     names = lambda gs: [s.name for s in M.select(gs, ZOO)]  # noqa: E731
-    assert names(["table1"]) == ["corri2p", "deepi2p_2d", "deepi2p_2d_fast", "deepi2p_3d",
-                                 "deepi2p_3d_fast", "grid_cls_epnp"]
+    assert names(["table1"]) == ["corri2p", "deepi2p_2d", "deepi2p_3d", "grid_cls_epnp"]
     assert names(["table4"]) == ["corri2p", "deepi2p_2d", "deepi2p_3d", "grid_cls_epnp"]
     assert set(names(["table5"])) == {"corri2p", "deepi2p_2d", "sampler_random_random",
                                       "sampler_sift_iss"}
@@ -78,7 +79,10 @@ def test_groups_resolve():
     assert len(names(["table3"])) == 4 and "corri2p_noattn" in names(["fig7"])
     abl = set(names(["ablations"]))
     assert abl >= set(names(["table2", "table3", "fig7"])) and "grid_cls_epnp" not in abl
-    assert names(["all"]) == list(ZOO) and len(ZOO) == 20
+    assert len(ZOO) == 20
+    assert names(["all"]) == [n for n in ZOO if "reference" not in n]  # hours: by name only
+    assert names(["reference"]) == ["deepi2p_2d_reference@official",
+                                    "deepi2p_3d_reference@official"]
     assert names(["corri2p,table1", "deepi2p_2d"]) == names(["table1"])  # each once
     with pytest.raises(Corri2pError, match="unknown method"):
         M.select(["nope"], ZOO)
@@ -306,12 +310,16 @@ def test_grid_cls_rejects_too_few_points(data):
 
 # --- every registered method: train one step, predict, score ----------------------------------
 
-@pytest.mark.parametrize("name", list(ZOO))
-def test_smoke_every_method(name, data, runs, tmp_path):
-    m = ZOO[name]
+@pytest.mark.parametrize("name,protocol", VARIANTS)
+def test_smoke_every_method(name, protocol, data, runs, tmp_path):
+    m = ZOO[name].under(protocol)
     for run in _runs_of(m, runs).values():
         assert (run / "model.pt").is_file()
-    path = M.predict(m, _runs_of(m, runs), data / "test.h5", tmp_path / "pred.h5", max_pairs=2)
+    # the reference inverse projection (minutes a pair here) with a token budget
+    quick = ({"solver_conf": {"restarts": 2, "max_iterations": 5}}
+             if "reference" in m.options()["solver"] else {})
+    path = M.predict(m, _runs_of(m, runs), data / "test.h5", tmp_path / "pred.h5", max_pairs=2,
+                     options=m.options(quick))
     pred = read_predictions(path)
     assert len(pred.pair_id) == 2 and pred.T_est.shape == (2, 4, 4)
     for T, ok in zip(pred.T_est, pred.valid):
@@ -325,7 +333,8 @@ def test_smoke_every_method(name, data, runs, tmp_path):
     assert ("corr_uv" in pred.extra) == has_corr
     assert ("img_overlap" in pred.extra) == (m.pipeline == "correspondence")
     a = pred.attrs
-    assert a["method"] == name and a["num_params"] > 0 and a["gflops"] > 0
+    assert a["method"] == m.name and a["protocol"] == protocol
+    assert a["num_params"] > 0 and a["gflops"] > 0
     assert a["size_mb"] > 0 and a["peak_memory_mb"] > 0
     assert a.get("grid_stride") == ({"grid_cls": 16, "correspondence": 4}.get(m.pipeline))
     from corri2p.eval.predictions import test_set_fingerprint

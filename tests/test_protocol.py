@@ -196,13 +196,15 @@ def test_methods_under_both_protocols():
     assert d.num_points == 20480 and d.batch_size == 8
     assert (d.model.point_encoder.num_node_a, d.model.point_encoder.k_ab) == (128, 16)
     assert list(d.model.head_hidden) == [256, 256] and d.model.head_dropout == 0.5
-    # the faithful solver under official, the fast one as its own row
-    assert every["deepi2p_2d"].under("official").options()["solver"] == \
-        "inverse_projection_2d_reference"
-    assert every["deepi2p_2d"].options()["solver"] == "inverse_projection_2d"
-    assert every["deepi2p_2d_fast"].conf.protocols == ["official"]
+    # the fast solver under both protocols; the faithful one as its own (official) rows
+    assert every["deepi2p_2d"].under("official").options()["solver"] == "inverse_projection_2d"
+    ref = every["deepi2p_2d_reference"]
+    assert ref.conf.protocols == ["official"]
+    assert ref.under("official").options()["solver"] == "inverse_projection_2d_reference"
+    assert network_train_conf(ref.under("official"), "cpu") == network_train_conf(
+        every["deepi2p_2d"].under("official"), "cpu")  # the same official network
     with pytest.raises(Corri2pError, match="does not run under protocol 'corrected'"):
-        every["deepi2p_2d_fast"].under("corrected")
+        ref.under("corrected")
     # the ablations run under the corrected protocol only
     assert every["sampler_sift_iss"].conf.protocols == ["corrected"]
 
@@ -227,7 +229,12 @@ def test_bench_plan_runs_each_method_under_its_protocols():
     plan = plan_benchmark(build_bench_conf("", ["methods=[table1]"]))
     names = [m.name for m in plan.methods]
     assert "corri2p" in names and "corri2p@official" in names
-    assert "deepi2p_2d_fast@official" in names and "deepi2p_2d_fast" not in names
+    # the reference-solver rows (hours on a CPU) only when asked for by name or group
+    assert not any("reference" in n for n in names)
+    plan = plan_benchmark(build_bench_conf("reference"))
+    assert [m.name for m in plan.methods] == [
+        "deepi2p_2d@official", "deepi2p_3d@official", "deepi2p_2d_reference@official",
+        "deepi2p_3d_reference@official"]
     plan = plan_benchmark(build_bench_conf("", ["methods=[table1]", "protocols=[corrected]"]))
     assert all("@" not in m.name for m in plan.methods)
     plan = plan_benchmark(build_bench_conf("", ["methods=[corri2p]", "protocols=[official]",

@@ -416,7 +416,7 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
         bar.set_description(f"score {name}")
         pred_path = mdir / "predictions.h5"
         pred = read_predictions(pred_path)
-        scores = score_predictions(pred, test_file)
+        scores = score_predictions(pred, test_file, conf.max_test_pairs or None)
         (mdir / "summary.json").write_text(jsonio.dumps(scores.summary, indent=2))
         attrs = {k: v for k, v in pred.attrs.items()
                  if isinstance(v, (str, int, float, bool)) and k not in MACHINE_ATTRS}

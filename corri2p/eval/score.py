@@ -48,12 +48,14 @@ def _nearest(grid: np.ndarray, value: float) -> int:
 
 
 @np.errstate(over="ignore", invalid="ignore")  # wild estimates give inf errors, not warnings
-def score_predictions(pred: Predictions, test_file: str | Path) -> Scores:
-    """Score ``pred`` against ``test_file``; see the module docstring."""
+def score_predictions(pred: Predictions, test_file: str | Path,
+                      max_pairs: int | None = None) -> Scores:
+    """Score ``pred`` against ``test_file`` (its first ``max_pairs`` pairs only, when given:
+    a run that predicted only those); see the module docstring."""
     test_file = Path(test_file)
     with PairFile(test_file) as f:
-        ids = f.pair_ids
-        T_gt = f.field("T_cam_pc")[:]
+        ids = f.pair_ids[:max_pairs] if max_pairs else f.pair_ids
+        T_gt = f.field("T_cam_pc")[:len(ids)]
         image_hw = tuple(f.field("image").shape[1:3])
         where = pred.index()
         unknown = set(pred.pair_id) - set(ids)

@@ -55,9 +55,13 @@ __all__ = ["GROUPS", "BUILTIN_FAMILIES", "NetworkConf", "MethodConf", "Method", 
            "method_dirs", "load_family", "load_method", "load_methods", "select",
            "describe_methods", "network_train_conf", "data_image_hw", "split_name"]
 
-GROUPS = ("table1", "table2", "table3", "table4", "table5", "fig7", "ablations", "all")
+GROUPS = ("table1", "table2", "table3", "table4", "table5", "fig7", "ablations", "reference",
+          "all")
 # groups whose members are the union of other groups (besides their explicit members)
 _UNIONS = {"ablations": ("table2", "table3", "fig7")}
+# a method of this group (hours on a CPU: the reference inverse projection) is selected by its
+# name or by this group only, never by another group or by `all`
+SLOW_GROUP = "reference"
 BUILTIN_FAMILIES = ("corri2p", "deepi2p")
 ENV = "CORRI2P_METHOD_PATH"
 
@@ -216,7 +220,8 @@ def load_family(name: str, module_path: str | Path = "") -> Family:
 
 
 def load_method(path: str | Path) -> Method:
-    """Load and check one method config (see module doc)."""
+    """Load and check one method config (see module doc); the method under the first of its
+    protocols (``corrected`` unless it runs under ``official`` only)."""
     path = Path(path)
     try:
         raw = OmegaConf.load(path)
@@ -272,7 +277,7 @@ def load_method(path: str | Path) -> Method:
         for role in method.networks():
             for profile in PROFILES:  # every training key checked now, at every profile
                 network_train_conf(variant, profile, role=role)
-    return method
+    return method.under(conf.protocols[0])  # (a method of the official protocol only: @official)
 
 
 def load_methods(extra_dirs: Iterable[str | Path] = ()) -> dict[str, Method]:
@@ -292,6 +297,8 @@ def load_methods(extra_dirs: Iterable[str | Path] = ()) -> dict[str, Method]:
 
 
 def _in_group(m: Method, group: str) -> bool:
+    if SLOW_GROUP in m.groups and group != SLOW_GROUP:
+        return False
     if group == "all" or group in m.groups:
         return True
     return any(g in m.groups for g in _UNIONS.get(group, ()))
@@ -328,11 +335,12 @@ def describe_methods(methods: dict[str, Method]) -> str:
         o = dict(m.conf.options)
         nets = m.network_name() + (f" (+ scores of {m.network_name('score_network')})"
                                    if "score_network" in m.networks() else "")
-        rows.append((m.name, f"{m.family.name} / {m.pipeline}", nets,
+        rows.append((m.config_name, f"{m.family.name} / {m.pipeline}", nets,
                      ", ".join(f"{k}={v}" for k, v in o.items()), " ".join(m.groups),
+                     " ".join(m.conf.protocols),
                      "" if m.path.parent == zoo_dir() else str(m.path)))
     return tabulate(rows, headers=("name", "family / pipeline", "network", "options",
-                                   "groups", "config (outside the zoo)"))
+                                   "groups", "protocols", "config (outside the zoo)"))
 
 
 def network_train_conf(method: Method, profile: str, data_dir: str = "",

@@ -76,10 +76,10 @@ deepi2p_2d:
     nuscenes:
       rte: [2.19, 1.16]
       rre: [3.54, 2.51]
-deepi2p_2d_fast:
-  label: DeepI2P (2D), fast solver
-deepi2p_3d_fast:
-  label: DeepI2P (3D), fast solver
+deepi2p_3d_reference:
+  label: DeepI2P (3D), reference solver
+deepi2p_2d_reference:
+  label: DeepI2P (2D), reference solver
 sampler_random_random:
   label: IMG Random / PC Random
   rows:

@@ -1,7 +1,0 @@
-# DeepI2P (3D) on the official network with the suite's fast inverse projection solver instead
-# of the reference one: the official row's solver effect alone.
-family: deepi2p
-pipeline: inverse_projection
-groups: [table1]
-protocols: [official]
-options: {solver: inverse_projection_3d}
