@@ -21,6 +21,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--data", required=True, help="folder with train.h5 and test.h5")
     p.add_argument("--profile", default="paper", help="paper | cpu")
     p.add_argument("--role", default="network", help="network | score_network")
+    p.add_argument("--protocol", default=None,
+                   help="corrected | official (default: the method's first protocol)")
     p.add_argument("--method-dir", action="append", default=[], help="method configs of yours")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--out", default=None, help="run folder (default outputs/train/<name>)")
@@ -39,6 +41,8 @@ def main(argv: list[str] | None = None) -> Path:
         raise Corri2pError(f"--method: unknown method {args.method!r}; known: "
                            f"{', '.join(methods)}")
     method = methods[args.method]
+    if args.protocol:
+        method = method.under(args.protocol)
     if args.role not in method.networks():
         raise Corri2pError(f"--role: method {method.name} has no {args.role}")
     overrides = list(args.overrides)

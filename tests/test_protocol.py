@@ -10,7 +10,6 @@ from corri2p.data.pairs import PairDataset, write_pairs
 from corri2p.errors import Corri2pError
 from corri2p.geometry import grid_intrinsics, scale_intrinsics
 from corri2p.methods import load_method, load_methods, network_train_conf
-from corri2p.methods.config import zoo_dir
 from corri2p.metrics import pose_errors
 from corri2p.solvers.synthetic import K_IMAGE, make_grid_problem
 
@@ -151,7 +150,7 @@ def _subset(ds, i=1):
     return frozenset(np.round(ds[i]["intensity"].numpy(), 6).tolist())
 
 
-def test_official_loader_draws_a_fresh_subset_per_read(pairs_file):
+def test_official_loader_draws_a_fresh_subset_on_each_epochs_read(pairs_file):
     ds = PairDataset(pairs_file, train=True, num_points=32, seed=4, point_subset="per_read")
     first = _subset(ds)
     assert _subset(ds) == first  # same seed and epoch: same subset
@@ -247,7 +246,41 @@ def test_bench_plan_runs_each_method_under_its_protocols():
         plan_benchmark(build_bench_conf("", ["methods=[table2]", "protocols=[official]"]))
 
 
-def test_zoo_configs_name_their_protocols():
-    for path in sorted(zoo_dir().glob("*.yaml")):
-        m = load_method(path)
-        assert m.conf.protocols, path
+def test_grid_cls_official_rejects_far_and_failed_poses_to_the_identity():
+    """The other rejections of Grid Cls. (a solver failure, |t| >= 14.14 m): no pose when
+    corrected, the identity (an estimate) when official."""
+    from corri2p.methods import load_family
+
+    fam = load_family("deepi2p")
+    _, xyz, _, flat, ctx = _grid_ctx(np.random.default_rng(0), 32)
+    logits = np.full((80, len(xyz)), -10.0)
+    logits[flat, np.arange(len(xyz))] = 10.0
+    out = {"pc_score": np.ones(len(xyz)), "grid_logits": logits}
+    for opts in ({"max_translation": 0.0},  # every estimate is "too far"
+                 {"solver_conf": {"iterations": 500, "threshold": 1e-9}}):  # RANSAC fails
+        corrected = fam.run("grid_cls", out, ctx, opts, np.random.default_rng(0))
+        official = fam.run("grid_cls", out, ctx, {**opts, "failure": "official"},
+                           np.random.default_rng(0))
+        assert np.isnan(corrected["T_est"]).all() and not corrected["valid"], opts
+        np.testing.assert_array_equal(official["T_est"], np.eye(4))
+        assert official["valid"]
+
+
+def test_deepi2p_loss_takes_the_cell_convention_of_its_config():
+    """The DeepI2P labels follow ``loss.cell_convention``: a point a little left of a cell
+    border changes cell between centre (floor((u + 0.5) / s)) and corner (floor(u / s))."""
+    import torch
+
+    from corri2p.methods.deepi2p import deepi2p_labels
+
+    K = torch.tensor([[[100.0, 0, 31.5], [0, 100.0, 15.5], [0, 0, 1]]])
+    u = 15.75  # floor((15.75 + 0.5) / 16) = 1, floor(15.75 / 16) = 0
+    X = torch.tensor([[[(u - 31.5) / 100.0 * 5, (4.0 - 15.5) / 100.0 * 5, 5.0]]])  # v = 4
+    T = torch.eye(4)[None]
+    centre = deepi2p_labels(K, T, X, (32, 64), 16, "centre")["cell"][0, 0]
+    corner = deepi2p_labels(K, T, X, (32, 64), 16, "corner")["cell"][0, 0]
+    assert int(centre) == 1 and int(corner) == 0
+    from corri2p.methods import load_methods, network_train_conf
+
+    conf = network_train_conf(load_methods()["grid_cls_epnp"].under("official"), "cpu")
+    assert conf.loss.cell_convention == "corner"

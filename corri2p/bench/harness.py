@@ -273,6 +273,8 @@ def plan_benchmark(conf: DictConfig) -> _Plan:
     if bad or not conf.protocols:
         raise Corri2pError(f"protocols: unknown protocol {bad[0]!r}; known: "
                            f"{', '.join(PROTOCOLS)}" if bad else "protocols: empty")
+    if len(set(conf.protocols)) != len(conf.protocols):
+        raise Corri2pError(f"protocols: {list(conf.protocols)} names a protocol twice")
     every = load_methods(conf.method_dirs)
     chosen = select(list(conf.methods), every)
     specs = [m.under(p) for m in chosen for p in conf.protocols if p in m.conf.protocols]
@@ -282,10 +284,15 @@ def plan_benchmark(conf: DictConfig) -> _Plan:
     unknown = sorted(set(conf.net) - nets)
     if unknown:
         raise Corri2pError(f"net.{unknown[0]}: unknown network; known: {', '.join(sorted(nets))}")
-    variants = {f"{n}@{p}" for n, m in every.items() for p in m.conf.protocols}
+    variants = {m.under(p).name for m in every.values() for p in m.conf.protocols}
     unknown = sorted(set(conf.method) - set(every) - variants)
     if unknown:
-        raise Corri2pError(f"method.{unknown[0]}: unknown method; known: {', '.join(every)}")
+        raise Corri2pError(f"method.{unknown[0]}: unknown method; known: {', '.join(every)} "
+                           f"(under a protocol: {', '.join(sorted(variants - set(every)))})")
+    unused = sorted(set(conf.method) - {m.config_name for m in specs} - {m.name for m in specs})
+    for name in unused:
+        print(f"warning: method.{name}: no method of this run is {name} (its overrides are "
+              "unused)", file=sys.stderr)
     options = {}
     for m in specs:
         options[m.name] = m.options(_method_layer(conf.method, m))
@@ -442,6 +449,7 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
     write_run(lb, {
         "methods": [m.name for m in plan.methods], "profile": conf.profile,
         "protocols": list(conf.protocols),
+        "max_test_pairs": int(conf.max_test_pairs),  # 0: every pair; else the first n
         "protocol": protocol_of(test_file, conf.dataset, conf.profile),
         "data": _relative(data), "test_file": _relative(test_file), "test_set": test_set,
         "seconds": round(time.perf_counter() - t0, 1),

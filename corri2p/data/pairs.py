@@ -263,6 +263,27 @@ class PairFile:
         self.close()
 
 
+def distinct_points(points: np.ndarray) -> np.ndarray:
+    """Sorted indices of the first occurrence of each distinct point of a stored cloud: every
+    index when it has no repeats (a scan with fewer voxels than the file's point count is tiled
+    at prep, :func:`corri2p.data.cloud.sample_fixed`)."""
+    idx = np.unique(np.ascontiguousarray(points), axis=0, return_index=True)[1]
+    return np.arange(len(points)) if len(idx) == len(points) else np.sort(idx)
+
+
+def pick_points(points: np.ndarray, num_points: int, rng: np.random.Generator) -> np.ndarray:
+    """Sorted indices of ``num_points`` of the stored points: a random subset of the distinct
+    points (all of them tiled and topped up at random when fewer are distinct), so a tiled
+    cloud never yields a subset with repeats it could avoid. A cloud without repeats gives
+    ``sort(rng.choice(N, num_points, replace=False))``."""
+    from .cloud import sample_fixed
+
+    pool = distinct_points(points)
+    if len(pool) == len(points):
+        return np.sort(rng.choice(len(points), num_points, replace=False))
+    return np.sort(pool[sample_fixed(len(pool), num_points, rng)])
+
+
 def centre_crop_offset(hw: tuple[int, int], crop_hw: tuple[int, int]) -> tuple[int, int]:
     """Top-left (dy, dx) of the centred crop of size crop_hw out of an image of size hw."""
     return (hw[0] - crop_hw[0]) // 2, (hw[1] - crop_hw[1]) // 2
@@ -364,7 +385,7 @@ class PairDataset:
         if self.num_points < stored_n:
             per_read = self.train and self.point_subset == "per_read"
             pick_rng = rng if per_read else rng_for(self.seed, pair_id, "subsample")
-            keep = np.sort(pick_rng.choice(stored_n, self.num_points, replace=False))
+            keep = pick_points(points, self.num_points, pick_rng)
             points, intensity, normals = points[keep], intensity[keep], normals[keep]
 
         T_cam_pc = raw["T_cam_pc"]

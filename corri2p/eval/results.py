@@ -202,7 +202,8 @@ def submit(folder: str | Path, predictions: str | Path, test_file: str | Path, n
     if old and not overwrite:
         raise Corri2pError(f"{folder}: a submission {slug!r} exists; pass --overwrite to "
                            "replace it")
-    scores = score_predictions(pred, test_file)
+    # a harness run on the first n test pairs: a submission is scored on the same n
+    scores = score_predictions(pred, test_file, int(run.get("max_test_pairs") or 0) or None)
     fields = set(pred.extra)
     attrs = {k: v for k, v in pred.attrs.items() if isinstance(v, (str, int, float, bool))}
     checksum = sha256_file(predictions)

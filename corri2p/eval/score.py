@@ -60,8 +60,9 @@ def score_predictions(pred: Predictions, test_file: str | Path,
         where = pred.index()
         unknown = set(pred.pair_id) - set(ids)
         if unknown:
-            raise InputError(test_file, f"{len(unknown)} predicted pair ids are not test pairs of "
-                                        f"this file (e.g. {sorted(unknown)[0]!r})")
+            where = f"the first {max_pairs} test pairs" if max_pairs else "test pairs of this file"
+            raise InputError(test_file, f"{len(unknown)} predicted pair ids are not {where} "
+                                        f"(e.g. {sorted(unknown)[0]!r})")
         M = len(ids)
         rows = np.array([where.get(p, -1) for p in ids])
         have = rows >= 0

@@ -22,10 +22,11 @@ from .config import (
     select,
     zoo_dir,
 )
-from .family import Family, Pipeline
+from .family import PROTOCOLS, Family, Pipeline, ProtocolLayer
 from .networks import network_train_conf
 from .predict import load_network, predict
 
-__all__ = ["GROUPS", "Family", "Pipeline", "Method", "MethodConf", "NetworkConf",
+__all__ = ["GROUPS", "PROTOCOLS", "Family", "Pipeline", "ProtocolLayer", "Method", "MethodConf",
+           "NetworkConf",
            "load_family", "load_method", "load_methods", "method_dirs", "zoo_dir", "select",
            "describe_methods", "network_train_conf", "predict", "load_network"]

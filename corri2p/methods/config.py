@@ -23,8 +23,12 @@ by ``:``). Its keys (:class:`MethodConf`)::
         network: {train: {...}, profiles: {...}}
 
 Under a protocol other than ``corrected`` a method is named ``<name>@<protocol>``
-(:meth:`Method.under`): its options and its networks' training configs add the family's layers
-of that protocol, then the config's ``by_protocol`` ones.
+(:meth:`Method.under`). Layers, lowest first: options = the pipeline's defaults, the family's
+layer of the protocol, the config's ``options``, its ``by_protocol.<p>.options``, overrides; a
+training config = the family's defaults and profile, the family's layers of the protocol (all
+profiles, then the profile), the config's ``network.train`` and ``network.profiles``, its
+``by_protocol.<p>.network`` (role ``network`` only), the data's image size, overrides. So a
+config's own key wins over the protocol's (a zoo config sets none that a protocol sets).
 
 Methods whose networks resolve to the same training config share one training run. Every key
 is checked when the config is loaded (the training layers too: ``network_train_conf`` is built
@@ -113,6 +117,8 @@ class Method:
         """This method under ``protocol``: named ``<name>@<protocol>`` unless ``corrected``."""
         from dataclasses import replace
 
+        if protocol not in PROTOCOLS:
+            raise Corri2pError(f"unknown protocol {protocol!r}; known: {', '.join(PROTOCOLS)}")
         if protocol not in self.conf.protocols:
             raise Corri2pError(f"method {self.config_name} ({self.path}) does not run under "
                                f"protocol {protocol!r}; its protocols: "
@@ -316,6 +322,10 @@ def select(names_or_groups: Iterable[str], methods: dict[str, Method]) -> list[M
                 found = [m for m in methods.values() if _in_group(m, token)]
             elif token in methods:
                 found = [methods[token]]
+            elif token.partition("@")[0] in methods:
+                raise Corri2pError(f"{token!r}: select the method {token.partition('@')[0]!r} "
+                                   f"and its protocols with protocols=[...] (e.g. "
+                                   f"protocols=[{token.partition('@')[2] or 'official'}])")
             else:
                 raise Corri2pError(f"unknown method {token!r}; known: {', '.join(methods)} "
                                    f"(groups: {', '.join(GROUPS)})")

@@ -37,7 +37,7 @@ import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 from tqdm import tqdm
 
-from ..data.pairs import PairDataset
+from ..data.pairs import PairDataset, pick_points
 from ..errors import Corri2pError, InputError
 from ..eval.predictions import test_set_fingerprint, write_predictions
 from ..filehash import record_checksum
@@ -78,12 +78,12 @@ def load_network(path: str | Path, family: Family, device: str | torch.device = 
     return model.to(device).eval(), conf
 
 
-def subsample_index(stored_n: int, num_points: int, seed: int, pair_id: str) -> np.ndarray:
-    """The stored-point indices ``PairDataset(train=False, num_points, seed)`` keeps."""
-    if num_points >= stored_n:
-        return np.arange(stored_n)
-    return np.sort(rng_for(seed, pair_id, "subsample").choice(stored_n, num_points,
-                                                              replace=False))
+def subsample_index(stored: np.ndarray, num_points: int, seed: int, pair_id: str) -> np.ndarray:
+    """The indices of the ``stored`` points (N, 3) that ``PairDataset(train=False,
+    num_points, seed)`` keeps."""
+    if num_points >= len(stored):
+        return np.arange(len(stored))
+    return pick_points(stored, num_points, rng_for(seed, pair_id, "subsample"))
 
 
 def _sync(device: torch.device) -> None:
@@ -263,8 +263,9 @@ def predict(method: Method, runs: str | Path | Mapping[str, Any], test_file: str
             row = run(_numpy_out(out), ctx, opt, rng_for(seed, pid, f"predict/{method.name}"))
             if "grid_stride" in row:
                 strides.add(int(row.pop("grid_stride")))
-            stored = pf[i]["points"].astype(np.float64)
-            keep = subsample_index(len(stored), len(ctx["points"]), seed, pid)
+            raw_points = pf[i]["points"]
+            stored = raw_points.astype(np.float64)
+            keep = subsample_index(raw_points, len(ctx["points"]), seed, pid)
             if not np.allclose(stored[keep], ctx["points"], atol=1e-4):
                 raise Corri2pError(f"{test_file}: test points of {pid} do not match the "
                                    "subsample (the PairDataset subsampling changed)")
