@@ -105,7 +105,9 @@ def test_both_protocols_end_to_end(tiny_data, tmp_path):
 
     pred = read_predictions(results["corri2p@official"]["predictions"])
     assert pred.attrs["protocol"] == "official"
-    assert json.loads(pred.attrs["options"])["cell_convention"] == "corner"
+    options = pred.attrs["options"]  # decoded from its JSON attribute
+    assert (json.loads(options) if isinstance(options, str) else options)[
+        "cell_convention"] == "corner"
     header = next(line for line in (lb / "table1_registration.md").read_text().splitlines()
                   if line.startswith("| method"))
     assert [c.strip() for c in header.strip("|").split("|")][:2] == ["method", "protocol"]
