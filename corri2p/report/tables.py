@@ -35,7 +35,6 @@ TABLES = {
     "table4_efficiency": "Table IV: efficiency",
     "table5_overlap": "Table V: overlap detection",
 }
-EVALUATION = "corrected (this suite's; docs/METHODS.md)"
 EVALUATIONS = {"corrected": "corrected (this suite's)",
                "official": "official (the official code's)"}
 BIG = 1000.0  # medians beyond this print as "> 1000"
