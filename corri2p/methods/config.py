@@ -57,7 +57,7 @@ from .family import DEFAULT_PROTOCOL, PROTOCOLS, Family
 
 __all__ = ["GROUPS", "BUILTIN_FAMILIES", "NetworkConf", "MethodConf", "Method", "zoo_dir",
            "method_dirs", "load_family", "load_method", "load_methods", "select",
-           "describe_methods", "network_train_conf", "data_image_hw", "split_name"]
+           "describe_methods", "network_train_conf", "data_image_hw"]
 
 GROUPS = ("table1", "table2", "table3", "table4", "table5", "fig7", "ablations", "reference",
           "all")
@@ -378,13 +378,6 @@ def network_train_conf(method: Method, profile: str, data_dir: str = "",
     where = f"method {method.name} ({method.path}): {role} {method.network_name(role)}"
     return build_train_conf(method.family, profile, *layers, overrides=list(overrides),
                             where=where)
-
-
-def split_name(name: str) -> tuple[str, str]:
-    """``"corri2p@official"`` -> ``("corri2p", "official")``; a plain name -> ``(name,
-    "corrected")``."""
-    base, _, protocol = name.partition("@")
-    return base, protocol or DEFAULT_PROTOCOL
 
 
 def data_image_hw(data_dir: str | Path) -> tuple[int, int] | None:
