@@ -174,7 +174,7 @@ def grid_intrinsics(K: np.ndarray, stride: int, convention: str = "centre") -> n
         return scale_intrinsics(K, 1.0 / stride)
     if convention == "corner":
         Kc = np.array(K, dtype=np.float64, copy=True)
-        Kc[..., :2, :] /= stride
+        Kc[..., :2, :] *= 1.0 / stride
         return Kc
     raise ValueError(f"cell convention {convention!r}; valid: {', '.join(CELL_CONVENTIONS)}")
 

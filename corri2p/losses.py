@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from .geometry import scale_intrinsics
+from .geometry import grid_intrinsics
 
 __all__ = [
     "LossConf",
@@ -60,15 +60,7 @@ def cell_intrinsics(K: torch.Tensor, stride: int = 4, convention: str = "centre"
     centre at cell coordinate (i, j)). ``corner``: the official ``K / stride`` (cell (i, j)
     covers [i, i+1) x [j, j+1), its integer coordinate is its corner).
     """
-    s = 1.0 / stride
-    K_np = K.detach().cpu().double().numpy()
-    if convention == "centre":
-        Kc = scale_intrinsics(K_np, s)
-    elif convention == "corner":
-        Kc = K_np.copy()
-        Kc[..., :2, :] *= s
-    else:
-        raise ValueError(f"cell convention must be centre or corner, got {convention!r}")
+    Kc = grid_intrinsics(K.detach().cpu().double().numpy(), stride, convention)
     return torch.from_numpy(np.ascontiguousarray(Kc)).to(K.device, torch.float32)
 
 

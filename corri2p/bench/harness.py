@@ -304,11 +304,9 @@ def plan_benchmark(conf: DictConfig) -> _Plan:
 def _method_layer(section: Any, m: Any) -> dict[str, Any]:
     """``method.<name>`` overrides apply under every protocol, ``method.<name>@<protocol>``
     ones under that protocol only (on top)."""
-    from omegaconf import OmegaConf as OC
-
     layer = _layer(section, m.config_name)
     if m.name != m.config_name:
-        layer = conf_to_dict(OC.merge(layer, _layer(section, m.name)))
+        layer = conf_to_dict(OmegaConf.merge(layer, _layer(section, m.name)))
     return layer
 
 

@@ -5,7 +5,7 @@ variants (Table III) and the attention ablation (Fig. 7a) share.
 
 ``correspondence``: sample cells and points (:mod:`.samplers`), match each selected point to
 the selected cell of smallest cosine distance, solve PnP on (cell coordinates, points,
-``cell_K(K, s, cell_convention)``) with ``s`` the output stride (4): cell centres with
+``grid_intrinsics(K, s, cell_convention)``) with ``s`` the output stride (4): cell centres with
 ``scale_intrinsics(K, 1/s)`` (corrected), or cell corners with ``K / 4`` (official).
 Fewer than 4 matches is no pose under both protocols (the official script has no failure path
 there: it stops with an error, which here is a failure of the pair).
@@ -27,6 +27,7 @@ import numpy as np
 import torch
 
 from ..errors import Corri2pError
+from ..geometry import grid_intrinsics
 from ..losses import LossConf, corri2p_loss, overlap_ground_truth
 from ..metrics import (
     mean_overlap_scores,
@@ -39,7 +40,6 @@ from ..models import ModelConf, build_model
 from ..solvers import CorrespondenceProblem, get_solver
 from .family import Family, Pipeline, ProtocolLayer
 from .pipelines import (
-    cell_K,
     check_protocol_options,
     check_solver,
     match_nearest,
@@ -124,7 +124,7 @@ def correspondence_pipeline(out: dict, ctx: dict, opt: dict, rng: np.random.Gene
     if len(sel) < 4:
         row["time_solver_s"] = match_s
         return row
-    K_cell = cell_K(ctx["K"], stride, opt["cell_convention"])
+    K_cell = grid_intrinsics(ctx["K"], stride, opt["cell_convention"])
     solver = get_solver(opt["solver"], **seeded(opt["solver_conf"], rng))
     T, ok, n_in, t_solve = solve(solver, CorrespondenceProblem(uv, ctx["points"][sel], K_cell),
                                  opt["failure"])

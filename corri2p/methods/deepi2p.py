@@ -2,9 +2,9 @@
 its labels, focal + cross-entropy loss and validation, and two pipelines:
 
 - ``grid_cls`` (Grid Cls. + EPnP): in-frustum points with their predicted grid cell as pixel,
-  ``cell_K(K, s, cell_convention)`` (s the grid cell size: 32 at the paper profile; the cell
-  centre with ``scale_intrinsics(K, 1/s)``, or officially its corner with ``K / s``), EPnP
-  RANSAC 500 iterations, 0.6-cell threshold; rejected when under 4 points, on failure, or when
+  ``grid_intrinsics(K, s, cell_convention)`` (s the grid cell size: 32 at the paper profile;
+  the cell centre with ``scale_intrinsics(K, 1/s)``, or officially its corner with ``K / s``),
+  EPnP RANSAC 500 iterations, 0.6-cell threshold; rejected when under 4 points, on failure, or when
   ``|t| >= 14.14`` m (a rejected pose is no pose, or officially the identity);
 - ``inverse_projection`` (DeepI2P 2D / 3D): the frustum probabilities to the inverse camera
   projection solver.
@@ -35,13 +35,14 @@ import torch
 from torch.nn import functional as F
 
 from ..errors import Corri2pError
+from ..geometry import grid_intrinsics
 from ..losses import LossConf, overlap_ground_truth
 from ..metrics import mean_overlap_scores, overlap_scores
 from ..models import FusionConf, ModelConf, build_model
 from ..solvers import ClassificationProblem, CorrespondenceProblem, get_solver
 from .corri2p import CPU_MODEL
 from .family import Family, Pipeline, ProtocolLayer
-from .pipelines import cell_K, check_protocol_options, check_solver, nan_pose, seeded, solve
+from .pipelines import check_protocol_options, check_solver, nan_pose, seeded, solve
 
 __all__ = ["FOCAL_ALPHA", "FOCAL_GAMMA", "FOCAL_WEIGHT", "DeepI2PModelConf", "GridClsOptions",
            "InverseProjectionOptions", "deepi2p_labels", "focal_loss", "deepi2p_loss",
@@ -204,7 +205,7 @@ def grid_cls_pipeline(out: dict, ctx: dict, opt: dict, rng: np.random.Generator)
                            "corr_uv": uv.astype(np.float32), "grid_stride": stride}
     if len(sel) < opt["min_points"]:
         return row
-    K_grid = cell_K(ctx["K"], stride, opt["cell_convention"])
+    K_grid = grid_intrinsics(ctx["K"], stride, opt["cell_convention"])
     solver = get_solver(opt["solver"], **seeded(opt["solver_conf"], rng))
     T, ok, n_in, t_solve = solve(solver, CorrespondenceProblem(uv, ctx["points"][sel], K_grid))
     if not ok or np.linalg.norm(T[:3, 3]) >= opt["max_translation"]:

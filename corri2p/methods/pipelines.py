@@ -30,10 +30,10 @@ from typing import Any
 import numpy as np
 
 from ..errors import Corri2pError
-from ..geometry import CELL_CONVENTIONS, grid_intrinsics
+from ..geometry import CELL_CONVENTIONS
 from ..solvers import solver_class
 
-__all__ = ["CELL_CONVENTIONS", "FAILURES", "nan_pose", "cell_K", "match_nearest", "seeded",
+__all__ = ["CELL_CONVENTIONS", "FAILURES", "nan_pose", "match_nearest", "seeded",
            "solve", "check_solver", "check_protocol_options"]
 
 FAILURES = ("reject", "official")
@@ -41,14 +41,6 @@ FAILURES = ("reject", "official")
 
 def nan_pose() -> np.ndarray:
     return np.full((4, 4), np.nan)
-
-
-def cell_K(K: np.ndarray, stride: int, convention: str = "centre") -> np.ndarray:
-    """:func:`corri2p.geometry.grid_intrinsics` (see module doc), with a one-line error."""
-    try:
-        return grid_intrinsics(K, stride, convention)
-    except ValueError as e:
-        raise Corri2pError(str(e)) from None
 
 
 def match_nearest(pc_feat: np.ndarray, img_feat: np.ndarray, chunk: int = 4096) -> np.ndarray:

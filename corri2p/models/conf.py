@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 __all__ = ["ImageEncoderConf", "PointEncoderConf", "FusionConf", "ModelConf", "POINT_INITS",
-           "SKIP_MODES", "NetworkOptions", "network_options"]
+           "SKIP_MODES", "NetworkOptions", "network_options", "check_choice"]
 
 POINT_INITS = ("default", "he_normal")
 SKIP_MODES = ("bilinear", "nearest")
@@ -98,16 +98,19 @@ def _get(conf: Any, key: str, default: Any) -> Any:
     return default if value is None else value
 
 
+def check_choice(key: str, value: str, valid: tuple[str, ...]) -> str:
+    """``value`` if it is one of ``valid``, else a ValueError naming ``key`` and them."""
+    if value not in valid:
+        raise ValueError(f"{key} must be one of {', '.join(valid)}; got {value!r}")
+    return value
+
+
 def network_options(conf: Any) -> NetworkOptions:
     """Read and check the switches of a model config; a bad value raises a ValueError naming
     the valid ones."""
-    point_init = str(_get(conf, "point_init", "default"))
-    if point_init not in POINT_INITS:
-        raise ValueError(f"point_init must be one of {', '.join(POINT_INITS)}; "
-                         f"got {point_init!r}")
-    skip_mode = str(_get(conf, "skip_mode", "bilinear"))
-    if skip_mode not in SKIP_MODES:
-        raise ValueError(f"skip_mode must be one of {', '.join(SKIP_MODES)}; got {skip_mode!r}")
+    point_init = check_choice("point_init", str(_get(conf, "point_init", "default")),
+                              POINT_INITS)
+    skip_mode = check_choice("skip_mode", str(_get(conf, "skip_mode", "bilinear")), SKIP_MODES)
     head_bias = _get(conf, "head_bias", True)
     if not isinstance(head_bias, bool):
         raise ValueError(f"head_bias must be true or false; got {head_bias!r}")

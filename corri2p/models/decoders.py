@@ -7,7 +7,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from .conf import SKIP_MODES
+from .conf import SKIP_MODES, check_choice
 from .layers import UpBlock, mlp1d
 from .pointnet.ops import interpolate_features, knn
 
@@ -25,9 +25,7 @@ def resize_skip(x: torch.Tensor, size: tuple[int, int], mode: str = "bilinear") 
       gives ``floor(h2 / 2)`` rows, so it only runs where ``h2`` is even; here the size is the
       /4 map's, ``ceil(h2 / 2)``, for any input.)
     """
-    if mode not in SKIP_MODES:
-        raise ValueError(f"skip_mode must be one of {', '.join(SKIP_MODES)}; got {mode!r}")
-    if mode == "nearest":
+    if check_choice("skip_mode", mode, SKIP_MODES) == "nearest":
         return F.interpolate(x, size=size, mode="nearest")
     return F.interpolate(x, size=size, mode="bilinear", align_corners=False)
 
@@ -46,11 +44,8 @@ class ImageDecoder(nn.Module):
     def __init__(self, img_ch: dict, pc_ch: dict, fused: bool = True,
                  skip_mode: str = "bilinear"):
         super().__init__()
-        if skip_mode not in SKIP_MODES:
-            raise ValueError(f"skip_mode must be one of {', '.join(SKIP_MODES)}; "
-                             f"got {skip_mode!r}")
         self.fused = fused
-        self.skip_mode = skip_mode
+        self.skip_mode = check_choice("skip_mode", skip_mode, SKIP_MODES)
         wb = pc_ch["node_b"] if fused else 0
         wa = pc_ch["node_a"] if fused else 0
         c4, c8, c16, c32 = img_ch["s4"], img_ch["s8"], img_ch["s16"], img_ch["s32"]

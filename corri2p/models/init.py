@@ -18,7 +18,7 @@ from collections.abc import Iterable
 import torch
 from torch import nn
 
-from .conf import POINT_INITS
+from .conf import POINT_INITS, check_choice
 
 __all__ = ["fan_in", "he_normal_", "apply_point_init"]
 
@@ -52,9 +52,7 @@ def apply_point_init(modules: Iterable[nn.Module | None], mode: str) -> None:
     """Apply ``point_init`` ``mode`` to the point layers ``modules`` (None entries skipped):
     ``default`` changes nothing (and draws no random number), ``he_normal`` runs
     :func:`he_normal_` on each, in order."""
-    if mode not in POINT_INITS:
-        raise ValueError(f"point_init must be one of {', '.join(POINT_INITS)}; got {mode!r}")
-    if mode == "default":
+    if check_choice("point_init", mode, POINT_INITS) == "default":
         return
     for m in modules:
         if m is not None:

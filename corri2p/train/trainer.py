@@ -39,6 +39,7 @@ from ..conf import conf_hash, conf_to_dict, save_conf
 from ..errors import Corri2pError
 from ..filehash import record_checksum
 from ..geometry import pair_seed
+from ..models.conf import check_choice
 from ..settings import outputs_dir
 from .augment import color_jitter
 from .checkpoint import atomic_save, load_checkpoint, rng_state, set_rng_state, state_digest
@@ -76,10 +77,10 @@ LR_SCHEDULES = ("step", "official")
 def check_lr_schedule(schedule: str) -> str:
     """``schedule`` if it is one of :data:`LR_SCHEDULES`, else a :class:`Corri2pError` naming
     them."""
-    if schedule not in LR_SCHEDULES:
-        raise Corri2pError(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}; "
-                           f"got {schedule!r}")
-    return schedule
+    try:
+        return check_choice("lr_schedule", schedule, LR_SCHEDULES)
+    except ValueError as e:
+        raise Corri2pError(str(e)) from None
 
 
 def lr_factor(epoch: int, gamma: float, step: int, lr: float, lr_min: float,
@@ -93,13 +94,10 @@ def lr_factor(epoch: int, gamma: float, step: int, lr: float, lr_min: float,
       for epoch 0; with step 5 epochs 0..5 run at lr, 6..10 at lr gamma, 11..15 at lr gamma^2.
     """
     step = max(int(step), 1)
-    if schedule == "step":
+    if check_choice("lr_schedule", schedule, LR_SCHEDULES) == "step":
         n = epoch // step
-    elif schedule == "official":
-        n = (epoch - 1) // step if epoch > 0 else 0
     else:
-        raise ValueError(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}; "
-                         f"got {schedule!r}")
+        n = (epoch - 1) // step if epoch > 0 else 0
     return max(gamma ** n, lr_min / lr)
 
 
