@@ -13,6 +13,14 @@ from corri2p.geometry import (
 
 H, W, N = 24, 40, 64
 K_FULL = np.array([[30.0, 0, W / 2 - 0.5], [0, 30.0, H / 2 - 0.5], [0, 0, 1]])
+# a tiny CorrI2P / DeepI2P model config (the model tests)
+TINY_MODEL = {
+    "image_hw": [64, 96],
+    "image_encoder": {"layers": [1, 1, 1, 1], "width": 8},
+    "point_encoder": {"num_node_a": 16, "num_node_b": 12, "k_ab": 4, "channels": [8, 16, 32]},
+    "fusion": {"hidden": 16},
+    "feature_dim": 16,
+}
 ATTRS = {"dataset": "unit", "split": "test", "preset": "unit-n64", "seed": 7,
          "preset_params": {"num_points": N}, "source_root": "/nowhere", "crop_hw": [16, 32]}
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from factories import TINY_MODEL
 from torch.nn import functional as F
 
 from corri2p.conf import build_conf
@@ -125,13 +126,7 @@ def test_detector_loss_bounds():
     torch.testing.assert_close(detector_loss(zero, one, zero, one), torch.full((2,), 4.0))
 
 
-TINY = {
-    "image_hw": [64, 96],
-    "image_encoder": {"layers": [1, 1, 1, 1], "width": 8},
-    "point_encoder": {"num_node_a": 16, "num_node_b": 16, "k_ab": 4, "channels": [8, 16, 32]},
-    "fusion": {"hidden": 16},
-    "feature_dim": 16,
-}
+TINY = {**TINY_MODEL, "point_encoder": {**TINY_MODEL["point_encoder"], "num_node_b": 16}}
 
 
 def _synthetic_batch(B=2, N=2000, seed=0):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from factories import TINY_MODEL
 
 from corri2p.conf import build_conf
 from corri2p.errors import Corri2pError
@@ -24,13 +25,7 @@ from corri2p.models.pointnet import (
 from corri2p.models.pointnet.ops import farthest_point_sample_np
 from corri2p.models.resnet import ResNetEncoder, encoder_grid
 
-TINY = {
-    "image_hw": [64, 96],
-    "image_encoder": {"layers": [1, 1, 1, 1], "width": 8},
-    "point_encoder": {"num_node_a": 16, "num_node_b": 12, "k_ab": 4, "channels": [8, 16, 32]},
-    "fusion": {"hidden": 16},
-    "feature_dim": 16,
-}
+TINY = TINY_MODEL
 
 
 def tiny_conf(**over):

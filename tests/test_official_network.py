@@ -9,6 +9,7 @@ from types import SimpleNamespace
 
 import pytest
 import torch
+from factories import TINY_MODEL
 from omegaconf import OmegaConf
 from torch import nn
 from torch.nn import functional as F
@@ -23,13 +24,7 @@ from corri2p.models.pointnet import SONetEncoder
 from corri2p.train.conf import TrainConf
 from corri2p.train.trainer import _lr_factor_of, check_lr_schedule, lr_factor, train
 
-TINY = {
-    "image_hw": [64, 96],
-    "image_encoder": {"layers": [1, 1, 1, 1], "width": 8},
-    "point_encoder": {"num_node_a": 16, "num_node_b": 12, "k_ab": 4, "channels": [8, 16, 32]},
-    "fusion": {"hidden": 16},
-    "feature_dim": 16,
-}
+TINY = TINY_MODEL
 DEEPI2P = {"name": "deepi2p", "stride": 32, "fusion": {"mode": "mean"}}  # 2 x 3 grid cells
 DEFAULTS = {"point_init": "default", "head_bias": True, "skip_mode": "bilinear",
             "head_hidden": [], "head_dropout": 0.0}

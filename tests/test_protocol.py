@@ -56,45 +56,45 @@ def _grid_ctx(rng, stride):
                                  "K": K_IMAGE, "points": xyz}
 
 
-def test_grid_cls_pipeline_follows_the_cell_convention():
-    """The pipelines pass the convention to the solver: perfect network outputs give the
-    corrected pose under `centre` and the biased one under `corner`."""
+def _mean_rre(family: str, pipeline: str, stride: int, seeds: range, outputs) -> dict:
+    """Mean RRE of ``pipeline`` on perfect network ``outputs(xyz, flat)`` of grid problems,
+    per cell convention."""
     from corri2p.methods import load_family
 
-    fam = load_family("deepi2p")
+    fam = load_family(family)
     errs = {}
     for conv in ("centre", "corner"):
         e = []
-        for seed in range(4):
-            cells, xyz, T, flat, ctx = _grid_ctx(np.random.default_rng(seed), 32)
-            logits = np.full((80, len(xyz)), -10.0)
-            logits[flat, np.arange(len(xyz))] = 10.0
-            out = {"pc_score": np.ones(len(xyz)), "grid_logits": logits}
-            row = fam.run("grid_cls", out, ctx, {"cell_convention": conv},
+        for seed in seeds:
+            _, xyz, T, flat, ctx = _grid_ctx(np.random.default_rng(seed), stride)
+            row = fam.run(pipeline, outputs(xyz, flat), ctx, {"cell_convention": conv},
                           np.random.default_rng(seed))
             e.append(pose_errors(row["T_est"], T).rre[0])
         errs[conv] = np.mean(e)
+    return errs
+
+
+def test_grid_cls_pipeline_follows_the_cell_convention():
+    """The pipelines pass the convention to the solver: perfect network outputs give the
+    corrected pose under `centre` and the biased one under `corner`."""
+    def outputs(xyz, flat):
+        logits = np.full((80, len(xyz)), -10.0)
+        logits[flat, np.arange(len(xyz))] = 10.0
+        return {"pc_score": np.ones(len(xyz)), "grid_logits": logits}
+
+    errs = _mean_rre("deepi2p", "grid_cls", 32, range(4), outputs)
     assert errs["corner"] > 2 * errs["centre"]
 
 
 def test_correspondence_pipeline_follows_the_cell_convention():
-    from corri2p.methods import load_family
-
-    fam = load_family("corri2p")
-    errs = {}
-    rng_feat = np.random.default_rng(5)
-    feat = rng_feat.normal(size=(32, 40 * 128))
+    feat = np.random.default_rng(5).normal(size=(32, 40 * 128))
     feat /= np.linalg.norm(feat, axis=0)
-    for conv in ("centre", "corner"):
-        e = []
-        for seed in range(3):
-            cells, xyz, T, flat, ctx = _grid_ctx(np.random.default_rng(seed), 4)
-            out = {"img_feat": feat.reshape(32, 40, 128), "img_score": np.ones((40, 128)),
-                   "pc_feat": feat[:, flat], "pc_score": np.ones(len(xyz))}
-            row = fam.run("correspondence", out, ctx, {"cell_convention": conv},
-                          np.random.default_rng(seed))
-            e.append(pose_errors(row["T_est"], T).rre[0])
-        errs[conv] = np.mean(e)
+
+    def outputs(xyz, flat):
+        return {"img_feat": feat.reshape(32, 40, 128), "img_score": np.ones((40, 128)),
+                "pc_feat": feat[:, flat], "pc_score": np.ones(len(xyz))}
+
+    errs = _mean_rre("corri2p", "correspondence", 4, range(3), outputs)
     assert errs["corner"] > 5 * errs["centre"]
 
 
