@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from golden import GOLDEN, PREPS, checksums, prepare
+from golden import GOLDEN, PREPS, checksums, diff, load_variants, matching_variant, prepare
 from numpy.core._multiarray_umath import __cpu_features__
 
 from corri2p import exact
@@ -49,16 +49,36 @@ def here(synth_kitti_root, synth_nuscenes_root, tmp_path_factory):
     return checksums(raw, prepared)
 
 
-def _diff(a: dict, b: dict) -> list[str]:
-    return [f"{folder}/{f}" for folder in sorted(set(a) | set(b))
-            for f in sorted(set(a.get(folder, {})) | set(b.get(folder, {})))
-            if a.get(folder, {}).get(f) != b.get(folder, {}).get(f)]
+def _check(sums: dict, golden: dict, where: str) -> None:
+    changed = diff(sums, golden)
+    if not changed or matching_variant(sums, golden, load_variants()) is not None:
+        return
+    raise AssertionError(
+        f"{len(changed)} files differ from {GOLDEN} {where} (first: {changed[:5]}), and no "
+        "recorded machine variant (tests/golden/tiny-variants.json) explains them; if the "
+        "change is deliberate, run `python tests/golden.py`")
 
 
 def test_golden_checksums(here, golden):
-    changed = _diff(here, golden)
-    assert not changed, (f"{len(changed)} files differ from {GOLDEN} (first: {changed[:5]}); "
-                         "if the change is deliberate, run `python tests/golden.py`")
+    _check(here, golden, "on this machine")
+
+
+def test_variants_are_narrow(golden):
+    """A recorded machine variant names a few files with other checksums, never a folder, and
+    explains only itself: the golden file with one file changed matches no variant."""
+    variants = load_variants()
+    for variant in variants:
+        files = variant["files"]
+        assert variant["machine"] and 0 < len(files) <= 10, variant
+        assert all(f in {f"{d}/{n}" for d, fs in golden.items() for n in fs} for f in files)
+        other = json.loads(json.dumps(golden))
+        for name, h in files.items():
+            folder, rel = name.split("/", 1)
+            other[folder][rel] = h
+        assert matching_variant(other, golden, [variant]) is variant
+        folder, rel = next(iter(files)).split("/", 1)
+        other[folder][rel] = "0" * 64
+        assert matching_variant(other, golden, variants) is None
 
 
 @pytest.mark.slow
@@ -68,8 +88,7 @@ def test_same_bytes_under_other_kernels(golden):
                           capture_output=True, text=True, env=env, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
     other = json.loads(proc.stdout.strip().splitlines()[-1])
-    changed = _diff(other, golden)
-    assert not changed, f"{len(changed)} files differ under {OTHER_MACHINE}: {changed[:5]}"
+    _check(other, golden, f"under {OTHER_MACHINE}")
 
 
 @pytest.mark.skipif(not __cpu_features__.get("AVX2"),
