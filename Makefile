@@ -12,12 +12,14 @@ APT_PACKAGES := libusb-1.0-0 libgomp1
 # where these cannot be installed
 BROWSER_PACKAGES := chromium chromium-driver
 
-.PHONY: all install system-deps browser-deps test test-slow bench bench-long bench-reference lint lock clean-bench help
+.PHONY: all install system-deps browser-deps test test-slow bench bench-train bench-long bench-reference zoo zoo-check lint lock clean-bench help
 
 all: help
 
 help:
-	@echo "make bench   install, generate synthetic data, prep, train, evaluate, write leaderboards"
+	@echo "make bench   install, generate synthetic data, prep, evaluate with the shipped networks (zoo/), write leaderboards"
+	@echo "make bench-train  the same, training every network here at the smoke-test budget (250 steps)"
+	@echo "make zoo     (re)build the network zoo: train what zoo/ lacks at its budget (hours; resumable)"
 	@echo "make test    install if needed, run the test suite (fast part)"
 	@echo "make test-slow  the slow checks: learning, harness end to end, reproducibility across processes"
 	@echo "make bench-long  Tables I and II with 8x the training (2000 steps a network, ~50 min)"
@@ -77,9 +79,24 @@ test-slow: install
 
 # The main job on the embedded synthetic data: every method on synthetic KITTI, Table I on
 # synthetic nuScenes. Each step is cached; a rerun with nothing changed takes seconds.
+# The networks come from the shipped zoo (zoo/) where an entry's config, data fingerprint and
+# network code version match; any other network is trained here at the bench's budget.
 bench: install
 	$(PY) benchmark/run.py --preset default
 	$(PY) benchmark/run.py --preset nuscenes
+
+# As `make bench`, with every network trained here at the smoke-test budget (no zoo).
+bench-train: install
+	$(PY) benchmark/run.py --preset default networks=train
+	$(PY) benchmark/run.py --preset nuscenes networks=train
+
+# Train what the zoo lacks at the zoo's budget (zoo/zoo.yaml) and export it into zoo/; hours on
+# 2 cores, resumable (rerun to continue). `make zoo-check` fails while an entry is stale.
+zoo: install
+	$(PY) benchmark/zoo.py build
+
+zoo-check: install
+	$(PY) benchmark/zoo.py check
 
 # Tables I and II on synthetic KITTI with the networks they need (corri2p, corri2p_desc, deepi2p)
 # trained longer than `make bench`: a bench preset (corri2p/configs/bench/long-<steps>.yaml).

@@ -259,3 +259,92 @@ def test_damaged_caches_are_made_again(first_run, tiny_data, capsys):
     # the network, the method using it, the damaged predictions
     assert changed == {"networks/corri2p", "methods/corri2p", "methods/grid_cls_epnp"}
     assert (model.parent / "model.pt.sha256").is_file()
+
+
+def test_zoo_entry_is_used_on_fresh_data_and_refused_when_stale(first_run, tmp_path, capsys,
+                                                                 monkeypatch):
+    """A network exported into a zoo is used instead of training (no network folder, the row
+    says `zoo`) on tiny KITTI generated and prepared afresh; with another network code version
+    the run refuses it, says why, and trains."""
+    from omegaconf import OmegaConf
+
+    from corri2p.bench import harness
+    from corri2p.bench.netzoo import export_entry, network_code_version
+    from corri2p.methods import load_methods
+    from corri2p.synth import generate_kitti
+    from corri2p.train import train_identity
+
+    tmp, lb = first_run
+    results = json.loads((lb / "results.json").read_text())
+    run = tmp / "outputs" / "synth-kitti" / "cpu" / "networks" / results["corri2p"]["info"][
+        "networks"]["network"]
+    identity = train_identity(OmegaConf.load(run / "conf.yaml"))
+    method = load_methods([])["corri2p"]
+    fresh = tmp_path / "prep"
+    kitti.prepare(generate_kitti(tmp_path / "raw", size="tiny", seed=0), fresh,
+                  preset="kitti-cpu", workers=0, overrides=["num_points=4096"])
+    zoo = tmp_path / "zoo"
+    export_entry(zoo, run, dataset="synth-kitti", profile="cpu", network="corri2p",
+                 protocol="corrected", family="corri2p", identity=identity,
+                 fingerprint=harness._data_fingerprint(fresh),
+                 code_version=network_code_version(method), steps=1, train_seconds=None,
+                 command="python benchmark/zoo.py build")
+
+    def bench(out: str):
+        capsys.readouterr()
+        lb2 = run_benchmark(_conf(fresh, tmp_path, outputs=str(tmp_path / out),
+                                  leaderboards=str(tmp_path / f"lb-{out}"), zoo=str(zoo)))
+        nets = {p.name.rsplit("-", 1)[0]
+                for p in (tmp_path / out / "synth-kitti" / "cpu" / "networks").iterdir()}
+        res = json.loads((lb2 / "results.json").read_text())
+        return nets, res, pd.read_csv(lb2 / "table1_registration.csv"), capsys.readouterr().err
+
+    nets, res, t1, err = bench("a")
+    assert nets == {"deepi2p"}  # corri2p came from the zoo
+    assert res["corri2p"]["info"]["network_source"] == {"network": "zoo"}
+    assert res["grid_cls_epnp"]["info"]["network_source"] == {"network": "trained here"}
+    assert list(t1["network"]) == ["zoo, 1 steps", "trained here, 1 steps"]
+    assert "zoo: deepi2p@corrected: the zoo" in err and "has no deepi2p@corrected" in err
+    monkeypatch.setattr(harness, "network_code_version", lambda m: "0" * 64)
+    nets, res, t1, err = bench("b")
+    assert nets == {"corri2p", "deepi2p"}
+    assert "zoo: corri2p@corrected: zoo entry" in err and "the network's code changed" in err
+    assert res["corri2p"]["info"]["network_source"] == {"network": "trained here"}
+
+
+def test_build_zoo_trains_exports_and_resumes(tiny_data, tmp_path, monkeypatch):
+    """`make zoo` on a zoo whose spec names a tiny bench preset: it trains what the zoo lacks
+    at the zoo's budget and exports it; a rerun trains nothing; a finished run without an entry
+    (an export that was interrupted) is only exported; the harness then uses the entries."""
+    import yaml
+
+    from corri2p.bench.netzoo import read_entries
+    from corri2p.bench.zoo_build import build_zoo, check_zoo
+
+    monkeypatch.setenv("CORRI2P_HOME", str(tmp_path))
+    net = {"corri2p": {k: v for k, v in TINY.items() if k != "epochs"}}  # the zoo sets epochs
+    preset = tmp_path / "tiny.yaml"
+    preset.write_text(yaml.safe_dump({"methods": ["corri2p"], "data": str(tiny_data),
+                                      "protocols": ["corrected"], "net": net}))
+    zoo = tmp_path / "zoo"
+    zoo.mkdir()
+    (zoo / "zoo.yaml").write_text(yaml.safe_dump({"datasets": {"synth-kitti": {
+        "bench": str(preset), "profiles": {"cpu": {"corri2p@corrected": {"epochs": 2}}}}}}))
+    lines = build_zoo(zoo, jobs=1)
+    assert any("to train" in line for line in lines)
+    (entry,) = read_entries(zoo)
+    assert entry.meta["steps"] == 2 and entry.meta["config"]["epochs"] == 2
+    assert build_zoo(zoo, jobs=1, dry_run=True) == [
+        f"synth-kitti/cpu/corri2p@corrected: in the zoo ({entry.path.name})"]
+    shutil.rmtree(entry.path)  # as if the export had been interrupted
+    lines = build_zoo(zoo, jobs=1)
+    assert any("trained (" in line and "exporting" in line for line in lines)
+    assert [e.path.name for e in read_entries(zoo)] == [entry.path.name]
+    lines, ok = check_zoo(zoo)
+    assert ok and lines[0].endswith("current")
+    lb = run_benchmark(BenchConf(methods=["corri2p"], data=str(tiny_data),
+                                 protocols=["corrected"], net=net, zoo=str(zoo),
+                                 leaderboards=str(tmp_path / "lb")))
+    res = json.loads((lb / "results.json").read_text())
+    assert res["corri2p"]["info"]["network_source"] == {"network": "zoo"}
+    assert res["corri2p"]["info"]["train_steps"] == {"network": 2}

@@ -9,7 +9,11 @@ stale result and an unchanged one is never recomputed:
 - prepared data: ``data/prepared/<preset name>-s<seed>/`` (the prep's own manifest guards it,
   and its files are verified against it; a prep that skipped frames is retried, and the skips
   are stated in the leaderboards and ``run.json``);
-- networks: ``outputs/<dataset>/<profile>/networks/<key>-<hash(train conf, data)>/``;
+- networks: ``outputs/<dataset>/<profile>/networks/<name>-<hash(train conf, data, network
+  code version)>/``, or the shipped network zoo's entry of the same key (``zoo/``,
+  :mod:`corri2p.bench.netzoo`; ``networks=zoo``, the default) trained at the zoo's budget;
+  a network without an entry that applies is trained here at the bench's budget, and the run
+  says why the entry did not apply;
 - predictions: ``outputs/<dataset>/<profile>/methods/<name>-<hash(method, network, test)>/``
   with ``predictions.h5`` and the resolved ``conf.yaml``.
 
@@ -39,11 +43,21 @@ from ..errors import Corri2pError, InputError
 from ..filehash import checksum_matches, record_checksum
 from ..settings import leaderboards_dir, outputs_dir, prepared_dir, raw_dir
 from ..train import PROFILES, train_identity
+from .netzoo import (
+    lookup,
+    network_code_version,
+    network_key,
+    steps_of,
+    zoo_layer,
+    zoo_root,
+    zoo_spec,
+)
 
 __all__ = ["BenchConf", "DATASETS", "build_bench_conf", "bench_preset_path", "plan_benchmark",
            "run_benchmark", "prepare_dataset"]
 
 DATASETS = ("synth-kitti", "synth-nuscenes", "kitti", "nuscenes")
+NETWORK_SOURCES = ("zoo", "train")
 
 
 @dataclass
@@ -65,7 +79,11 @@ class BenchConf:
     device: str = "cpu"
     threads: int = 1  # torch CPU threads for prediction (0: torch's default)
     jobs: int = 2  # networks trained / methods predicted at once, one process each
-    overwrite: bool = False  # retrain networks and recompute predictions
+    # where the networks come from: `zoo` (the shipped network zoo where an entry applies, else
+    # trained here at the bench's budget) or `train` (all trained here at the bench's budget)
+    networks: str = "zoo"
+    zoo: str = ""  # the zoo folder (default: zoo/ of the suite's root)
+    overwrite: bool = False  # retrain networks and recompute predictions (zoo entries stay)
     overwrite_eval: bool = False  # recompute predictions (and scores)
     max_test_pairs: int = 0  # 0: every test pair
     leaderboards: str = ""  # default leaderboards/<dataset>
@@ -273,6 +291,9 @@ def plan_benchmark(conf: DictConfig) -> _Plan:
     if bad or not conf.protocols:
         raise Corri2pError(f"protocols: unknown protocol {bad[0]!r}; known: "
                            f"{', '.join(PROTOCOLS)}" if bad else "protocols: empty")
+    if conf.networks not in NETWORK_SOURCES:
+        raise Corri2pError(f"networks: {conf.networks!r} is not one of "
+                           f"{', '.join(NETWORK_SOURCES)}")
     if len(set(conf.protocols)) != len(conf.protocols):
         raise Corri2pError(f"protocols: {list(conf.protocols)} names a protocol twice")
     every = load_methods(conf.method_dirs)
@@ -356,15 +377,23 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
     networks: dict[Path, tuple[Any, Any]] = {}  # run folder -> (train conf, method)
     roles: dict[str, dict[str, Path]] = {}  # method -> role -> run folder
     keys: dict[Path, str] = {}  # run folder -> its key
+    from_zoo: set[Path] = set()  # run folders that are zoo entries
+    zoo = NetworkSource(conf, fingerprint) if conf.networks == "zoo" else None
     for m in plan.methods:
         roles[m.name] = {}
         for role in m.networks():
             name = m.network_name(role)
-            tconf = network_train_conf(m, conf.profile, str(data), _layer(conf.net, name), role)
-            key = conf_hash({"train": train_identity(tconf), "data": fingerprint,
-                             "code": _family_code(m)})
-            run_dir = next((d for d in networks if keys[d] == key), None) or _run_folder(
-                out_root / "networks", name, key)
+            layer = _layer(conf.net, name)
+            entry = zoo.entry(m, role, str(data), layer) if zoo else None
+            if entry is not None:
+                run_dir, tconf = entry
+                from_zoo.add(run_dir)
+                key = run_dir.name.rsplit("-", 1)[1]
+            else:
+                tconf = network_train_conf(m, conf.profile, str(data), layer, role)
+                key = network_key(train_identity(tconf), fingerprint, network_code_version(m))
+                run_dir = next((d for d in networks if keys[d] == key), None) or _run_folder(
+                    out_root / "networks", name, key)
             networks.setdefault(run_dir, (tconf, m))
             keys[run_dir] = key
             roles[m.name][role] = run_dir
@@ -376,8 +405,8 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
                          "test": fingerprint, "max_pairs": conf.max_test_pairs})
         methods[m.name] = (m, out_root / "methods" / f"{m.name}-{key}")
 
-    stages = [_Stage("train", str(d)) for d in networks
-              if conf.overwrite or not _reusable_model(d)]
+    stages = [_Stage("train", str(d)) for d in networks if d not in from_zoo
+              and (conf.overwrite or not _reusable_model(d))]
     retrained = {Path(s.name) for s in stages}
     stages += [_Stage("predict", n) for n, (m, d) in methods.items()
                if conf.overwrite or conf.overwrite_eval
@@ -427,6 +456,10 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
                  if isinstance(v, (str, int, float, bool)) and k not in MACHINE_ATTRS}
         info = {"evaluation": m.protocol,
                 "networks": {r: d.name for r, d in roles[name].items()},
+                "network_source": {r: "zoo" if d in from_zoo else "trained here"
+                                   for r, d in roles[name].items()},
+                "train_steps": {r: _train_steps(networks[d][0], d, data)
+                                for r, d in roles[name].items()},
                 "train_seconds": {r: _train_seconds(d) for r, d in roles[name].items()},
                 "config": _relative(m.path)}
         entries.append(Entry(name, m.label, "method", m.groups, test_set, scores, attrs,
@@ -452,6 +485,8 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
         "data": _relative(data), "test_file": _relative(test_file), "test_set": test_set,
         "seconds": round(time.perf_counter() - t0, 1),
         "network_train_seconds": {d.name: _train_seconds(d) for d in networks},
+        "networks": conf.networks,
+        "networks_from_zoo": sorted(_relative(d) for d in from_zoo),
         # what differs from the profile, for the networks and methods this run used
         "net_overrides": {k: v for k, v in conf_to_dict(conf.net).items() if k in used},
         "method_overrides": {k: v for k, v in conf_to_dict(conf.method).items()
@@ -461,6 +496,53 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
     bar.update(1)
     bar.close()
     return lb
+
+
+class NetworkSource:
+    """The zoo's side of a run: for each network, the zoo entry that applies (its folder and
+    the training config it was trained with), or None after saying once why none applies."""
+
+    def __init__(self, conf: DictConfig, fingerprint: str):
+        self.conf, self.fingerprint = conf, fingerprint
+        self.root = zoo_root(conf.zoo)
+        self.spec = zoo_spec(self.root)
+        self.said: set[str] = set()
+
+    def entry(self, m: Any, role: str, data: str, layer: dict[str, Any]
+              ) -> tuple[Path, Any] | None:
+        from ..methods import network_train_conf
+
+        name = m.network_name(role)
+        zlayer = zoo_layer(self.spec, self.conf.dataset, self.conf.profile, name, m.protocol)
+        tconf = network_train_conf(m, self.conf.profile, data,
+                                   conf_to_dict(OmegaConf.merge(zlayer, layer)), role)
+        entry, why = lookup(self.root, self.conf.dataset, self.conf.profile, name, m.protocol,
+                            train_identity(tconf), self.fingerprint, network_code_version(m))
+        if entry is not None:
+            return entry.path, tconf
+        label = f"{name}@{m.protocol}"
+        if label not in self.said:
+            self.said.add(label)
+            print(f"zoo: {label}: {why}; training it here at the bench's budget",
+                  file=sys.stderr)
+        return None
+
+
+def _train_steps(tconf: Any, run_dir: Path, data: Path) -> int | None:
+    """Optimiser steps the network of ``run_dir`` was trained (its log's epochs)."""
+    from ..train import read_log
+
+    log = read_log(run_dir)
+    if not log:
+        return None
+    try:
+        import h5py
+
+        with h5py.File(data / tconf.train_file, "r") as f:
+            n = int(f.attrs["num_pairs"])
+    except (OSError, KeyError):
+        return None
+    return steps_of(train_identity(tconf), n, len(log))
 
 
 def _family_code(method: Any) -> str:

@@ -31,15 +31,16 @@ def _folder_block(folder: Path, rel: str) -> list[str]:
     n_pairs = rows[0].scores.summary["n_pairs"]
     lines = [f"**[{folder.name}]({rel}/README.md)** (Table I; {n_pairs} test pairs, image "
              f"{protocol.get('image')}, profile `{protocol.get('profile')}`):", "",
-             "| method | protocol | succ. (5 m, 10°) | acc. (2 m, 5°) | RTE / RRE succ. | "
-             "median RTE / RRE all |", "|---|---|---|---|---|---|"]
+             "| method | protocol | network | succ. (5 m, 10°) | acc. (2 m, 5°) | "
+             "RTE / RRE succ. | median RTE / RRE all |", "|---|---|---|---|---|---|---|"]
     for r in rows:
         s = r.scores.summary
         p, a = s["paper"], s["all_pairs"]
         succ = (f"{fmt_num(p['rte_mean'])} m / {fmt_num(p['rre_mean'])}°"
                 if p["success_rate"] > 0 else "n/a")
         label = r.spec.label.replace("|", "\\|")
-        lines.append(f"| {label} | {r.spec.protocol} | {fmt_pct(p['success_rate'])} | "
+        lines.append(f"| {label} | {r.spec.protocol} | {r.spec.network or 'n/a'} | "
+                     f"{fmt_pct(p['success_rate'])} | "
                      f"{fmt_pct(a['accuracy'])} | {succ} | {fmt_num(s['rte_median'])} m / "
                      f"{fmt_num(s['rre_median'])}° |")
     return lines + [""]

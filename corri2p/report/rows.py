@@ -11,7 +11,7 @@ from ..eval.results import Entry
 from ..eval.score import Scores
 
 __all__ = ["RowSource", "MethodResult", "PROTOCOL_ORDER", "split_name", "legend_label",
-           "zoo_display", "rows_of"]
+           "zoo_display", "network_text", "rows_of"]
 
 
 @dataclass(frozen=True)
@@ -26,6 +26,7 @@ class RowSource:
     paper: dict[str, Any] = field(default_factory=dict)
     source: str = "method"
     protocol: str = "corrected"  # the evaluation protocol the row ran under
+    network: str = ""  # where its networks came from and how long they trained ("zoo, 4000 steps")
 
 
 @dataclass
@@ -59,6 +60,21 @@ def split_name(name: str) -> tuple[str, str]:
     "official")``, a plain name -> ``(name, "corrected")``."""
     base, _, proto = name.partition("@")
     return base, proto or "corrected"
+
+
+def network_text(info: dict[str, Any]) -> str:
+    """Where a row's networks came from and how many steps each trained: ``zoo, 4000 steps``,
+    ``trained here, 250 steps`` (roles joined by ``; `` when they differ; ``""`` when the
+    entry does not say, e.g. a submission)."""
+    sources, steps = info.get("network_source") or {}, info.get("train_steps") or {}
+    parts = []
+    for role in sources:
+        n = steps.get(role)
+        text = sources[role] + (f", {n} steps" if n is not None else "")
+        if len(sources) > 1 and role != "network":
+            text = f"{role}: {text}"
+        parts.append(text)
+    return "; ".join(dict.fromkeys(parts))
 
 
 def rows_of(entries: list[Entry], test_set: str | None, protocol: dict[str, Any] | None = None
@@ -95,7 +111,7 @@ def rows_of(entries: list[Entry], test_set: str | None, protocol: dict[str, Any]
         elif not d:
             table = {"table5": {"pc": label, "img": label}}
         spec = RowSource(e.name, label, tuple(e.groups), table, d.get("paper", {}), e.source,
-                         proto)
+                         proto, network_text(e.info))
         pred = Path(e.predictions) if e.predictions else None
         out.append(MethodResult(spec, e.scores, e.attrs, pred))
     return out, stale

@@ -169,10 +169,14 @@ def _accuracy_table(name: str, results: Sequence[MethodResult], protocol: dict[s
         lead_csv, lead_md = lead(r)
         c = _accuracy_csv(r, paper)
         csv_rows.append({**lead_csv, "protocol": r.spec.protocol, **c, "method id": r.spec.name,
-                         "source": r.spec.source, **_protocol_cols(r, protocol)})
+                         "source": r.spec.source, "network": r.spec.network,
+                         **_protocol_cols(r, protocol)})
         if mixed:
             lead_md = {**lead_md, "protocol": r.spec.protocol}
-        md_rows.append({**lead_md, **_accuracy_md(c, median_one_col)})
+        md = _accuracy_md(c, median_one_col)
+        if any(o.spec.network for o in rows):
+            md["network"] = r.spec.network
+        md_rows.append({**lead_md, **md})
     csv, md = pd.DataFrame(csv_rows), pd.DataFrame(md_rows)
     if sort and len(csv):
         order = np.argsort(csv[sort].to_numpy(), kind="stable")
@@ -182,8 +186,10 @@ def _accuracy_table(name: str, results: Sequence[MethodResult], protocol: dict[s
             "(the paper's Table I columns), beside the CorrI2P paper's numbers on the real "
             "dataset (beside the `official` row of a method that has one); medians over all "
             "pairs; `no pose`: pairs without an estimate (none, "
-            "rejected or malformed). The CSV adds the bootstrap 95 % intervals of both rates "
-            "and the all-pairs means (official code), which failed pairs dominate.")
+            "rejected or malformed); `network`: the shipped zoo's network (`zoo`) or one "
+            "trained by this run, and its training steps. The CSV adds the bootstrap 95 % "
+            "intervals of both rates and the all-pairs means (official code), which failed pairs "
+            "dominate.")
     return Table(name, csv, md, note)
 
 

@@ -1,0 +1,22 @@
+# The network zoo's spec: which bench presets' networks `make zoo` trains, and how long.
+# `make bench` uses an entry of zoo/<dataset>/<profile>/ only when its config, data fingerprint
+# and network code version match what the run would train (corri2p/bench/netzoo.py); a network
+# without a matching entry is trained by the run at the bench's own budget, which it says.
+#
+# Per dataset: `bench`, the bench preset whose networks the zoo holds, and per profile a layer
+# over the training config of `<network>@<protocol>`. A network the layer does not name is
+# trained at the bench's budget (the cpu profile: 10 epochs of 25 steps, 250 steps).
+datasets:
+  synth-kitti:
+    bench: default
+    profiles:
+      cpu:
+        # Table I's networks under the corrected protocol: 160 epochs of 25 steps of 8 (4000
+        # steps) at a constant lr (DeepI2P halves it at 80 %), as `make bench-long
+        # PRESET=long-4000`; registration emerges near 1000 steps (leaderboards/perf/curve.md)
+        corri2p@corrected: {epochs: 160, lr_step_epochs: 160, val: {every_epochs: 40}}
+        deepi2p@corrected: {epochs: 160, lr_step_epochs: 128, val: {every_epochs: 40}}
+  synth-nuscenes:
+    bench: nuscenes
+    profiles:
+      cpu: {}
