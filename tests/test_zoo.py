@@ -90,7 +90,7 @@ def test_entry_applies_only_when_config_data_and_code_match(trained):
     assert found is None and "has no corri2p@official" in why
 
 
-def test_damaged_entry_is_refused(trained, tmp_path):
+def test_damaged_entry_is_refused(trained, tmp_path, capsys):
     root, entry, identity, code = trained
     copy = tmp_path / "zoo"
     shutil.copytree(root, copy)
@@ -100,6 +100,13 @@ def test_damaged_entry_is_refused(trained, tmp_path):
     model.write_bytes(bytes(data))
     found, why = _lookup(copy, identity, "f" * 64, code)
     assert found is None and "does not match the entry's sha256" in why
+    # an unreadable entry.json: the run goes on without it, saying so; `check` fails on it
+    (model.parent / "entry.json").write_text("{not json")
+    found, why = _lookup(copy, identity, "f" * 64, code)
+    assert found is None and "has no corri2p@corrected" in why
+    assert "cannot be read as a zoo entry" in capsys.readouterr().err
+    with pytest.raises(Corri2pError, match="cannot be read as a zoo entry"):
+        read_entries(copy)
 
 
 def test_code_version_follows_the_network_code(tmp_path, monkeypatch):

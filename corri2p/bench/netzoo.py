@@ -27,6 +27,7 @@ import json
 import os
 import platform
 import shutil
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -130,18 +131,26 @@ class ZooEntry:
         return f"{self.meta['network']}@{self.meta['protocol']}"
 
 
-def read_entries(root: Path, dataset: str = "", profile: str = "") -> list[ZooEntry]:
+def read_entries(root: Path, dataset: str = "", profile: str = "", strict: bool = True
+                 ) -> list[ZooEntry]:
     """Every entry under ``root`` (of one dataset / profile when given), in path order. An
-    ``entry.json`` that cannot be read is an error naming it."""
+    ``entry.json`` that cannot be read is an error naming it (``strict``), else a warning and
+    the entry is left out."""
     base = root / dataset / profile if dataset and profile else root / dataset if dataset else root
     out = []
     for f in sorted(base.rglob("entry.json")) if base.is_dir() else []:
         try:
-            meta = json.loads(f.read_text())
-        except (OSError, json.JSONDecodeError) as e:
-            raise Corri2pError(f"{f}: cannot be read as a zoo entry: {e}") from e
-        if not isinstance(meta, dict) or meta.get("format") != ENTRY_FORMAT:
-            raise Corri2pError(f"{f}: not a zoo entry of format {ENTRY_FORMAT}")
+            try:
+                meta = json.loads(f.read_text())
+            except (OSError, json.JSONDecodeError) as e:
+                raise Corri2pError(f"{f}: cannot be read as a zoo entry: {e}") from e
+            if not isinstance(meta, dict) or meta.get("format") != ENTRY_FORMAT:
+                raise Corri2pError(f"{f}: not a zoo entry of format {ENTRY_FORMAT}")
+        except Corri2pError as e:
+            if strict:
+                raise
+            print(f"warning: {e}; the entry is not used", file=sys.stderr)
+            continue
         out.append(ZooEntry(f.parent, meta))
     return out
 
@@ -186,7 +195,7 @@ def lookup(root: Path, dataset: str, profile: str, network: str, protocol: str,
     the zoo's entries of that network do not apply (or that it has none)."""
     key = network_key(identity, fingerprint, code_version)
     folder = root / dataset / profile / f"{network}-{key}"
-    candidates = [e for e in read_entries(root, dataset, profile)
+    candidates = [e for e in read_entries(root, dataset, profile, strict=False)
                   if e.meta.get("network") == network and e.meta.get("protocol") == protocol]
     exact = [e for e in candidates if e.path == folder]
     for e in exact + [e for e in candidates if e.path != folder]:
