@@ -24,7 +24,7 @@ REPO = Path(__file__).resolve().parents[1]
 LB = REPO / "leaderboards"
 HEADLINE = ["method", "protocol", "succ. (5 m, 10°)", "acc. (2 m, 5°)", "RTE succ. (m)",
             "RRE succ. (°)", "paper RTE m / RRE °", "median RTE all (m)", "median RRE all (°)",
-            "no pose"]
+            "no pose", "network"]
 
 
 def _md_table(path: Path) -> tuple[list[str], list[list[str]]]:
@@ -74,9 +74,12 @@ def folder(test_file, tmp_path):
         p = write_predictions(tmp_path / f"{name}.h5", [
             {"pair_id": i, "T_est": t} for i, t in zip(ids, est)], {})
         groups = ("table1", "table4") if source == "method" else ("table1",)
+        info = {"network_source": {"network": "zoo" if name == "corri2p" else "trained here"},
+                "train_steps": {"network": 4000 if name == "corri2p" else 250}}
         entries.append(Entry(name, "Mine" if source == "submission" else name, source, groups,
                              ts, score_file(p, test_file), {"num_points": 64, "size_mb": 1.5,
-                                                            "gflops": 0.25}))
+                                                            "gflops": 0.25},
+                             info=info if source == "method" else {}))
     save_entries(lb, entries)
     write_run(lb, {"protocol": protocol_of(test_file, "unit", "cpu"), "test_set": ts})
     write_leaderboards(lb)
@@ -85,7 +88,7 @@ def folder(test_file, tmp_path):
 
 def test_headline_table_is_short_and_plain(folder):
     header, rows = _md_table(folder / "table1_registration.md")
-    assert header == HEADLINE and len(header) <= 10
+    assert header == HEADLINE and len(header) <= 11
     # each method's corrected row, then its official one; the paper's numbers beside the
     # official row only (Grid Cls. has no official row here: beside its corrected one)
     assert [r[:2] for r in rows] == [["CorrI2P", "corrected"], ["CorrI2P", "official"],
@@ -101,6 +104,9 @@ def test_headline_table_is_short_and_plain(folder):
     assert grid[2] == "0.0 %" and grid[4] == "n/a" and grid[7] == "> 1000"
     assert grid[6] == "1.07 ± 0.61 / 6.48 ± 1.66"
     assert corr[9] == "0 / 6"
+    # where each row's network came from and how long it trained; none said for a submission
+    assert [r[10] for r in rows] == ["zoo, 4000 steps", "trained here, 250 steps",
+                                    "trained here, 250 steps", ""]
     csv = pd.read_csv(folder / "table1_registration.csv")
     for col in ("RTE all mean (m)", "succ. rate 95% CI low", "acc. 95% CI high",
                 "RRE geodesic all mean (deg)", "perturbation", "method id", "source"):
