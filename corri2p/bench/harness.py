@@ -507,17 +507,19 @@ class NetworkSource:
         self.root = zoo_root(conf.zoo)
         self.spec = zoo_spec(self.root)
         self.said: set[str] = set()
+        self.found: dict[tuple, tuple[Any, str]] = {}
 
     def entry(self, m: Any, role: str, data: str, layer: dict[str, Any]
               ) -> tuple[Path, Any] | None:
-        from ..methods import network_train_conf
-
         name = m.network_name(role)
-        zlayer = zoo_layer(self.spec, self.conf.dataset, self.conf.profile, name, m.protocol)
-        tconf = network_train_conf(m, self.conf.profile, data,
-                                   conf_to_dict(OmegaConf.merge(zlayer, layer)), role)
-        entry, why = lookup(self.root, self.conf.dataset, self.conf.profile, name, m.protocol,
-                            train_identity(tconf), self.fingerprint, network_code_version(m))
+        tconf = zoo_train_conf(self.spec, self.conf, m, role, data, layer)
+        identity = train_identity(tconf)
+        memo = (name, m.protocol, conf_hash(identity))
+        if memo not in self.found:  # methods sharing a network look it up (and hash it) once
+            self.found[memo] = lookup(self.root, self.conf.dataset, self.conf.profile, name,
+                                      m.protocol, identity, self.fingerprint,
+                                      network_code_version(m))
+        entry, why = self.found[memo]
         if entry is not None:
             return entry.path, tconf
         label = f"{name}@{m.protocol}"
@@ -526,6 +528,18 @@ class NetworkSource:
             print(f"zoo: {label}: {why}; training it here at the bench's budget",
                   file=sys.stderr)
         return None
+
+
+def zoo_train_conf(spec: dict[str, Any], conf: DictConfig, m: Any, role: str, data: str,
+                   layer: dict[str, Any]) -> Any:
+    """The training config the zoo gives network ``role`` of ``m`` in the run ``conf``: the
+    bench's config, the zoo's layer for ``<network>@<protocol>`` over it, the run's own
+    ``net.<name>`` layer on top."""
+    from ..methods import network_train_conf
+
+    zlayer = zoo_layer(spec, conf.dataset, conf.profile, m.network_name(role), m.protocol)
+    return network_train_conf(m, conf.profile, data,
+                              conf_to_dict(OmegaConf.merge(zlayer, layer)), role)
 
 
 def _train_steps(tconf: Any, run_dir: Path, data: Path) -> int | None:

@@ -19,7 +19,6 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
-from ..conf import conf_to_dict
 from ..errors import Corri2pError
 from ..settings import outputs_dir
 from ..train import train_identity
@@ -31,9 +30,7 @@ from .netzoo import (
     network_code_version,
     network_key,
     read_entries,
-    steps_of,
     verify,
-    zoo_layer,
     zoo_root,
     zoo_spec,
 )
@@ -64,12 +61,18 @@ class ZooItem:
         return network_key(train_identity(self.tconf), self.fingerprint, self.code_version)
 
 
-def zoo_items(root: Path, datasets: Sequence[str] = (), overrides: Sequence[str] = (),
-              prepare: bool = True) -> list[ZooItem]:
+def zoo_items(root: Path, datasets: Sequence[str] = (), overrides: Sequence[str] = ()
+              ) -> list[ZooItem]:
     """The networks of the zoo's spec, each with the training config the zoo gives it (data
-    generated and prepared first when ``prepare``)."""
-    from ..methods import network_train_conf
-    from .harness import _data_fingerprint, build_bench_conf, plan_benchmark, prepare_dataset
+    generated and prepared first where missing)."""
+    from .harness import (
+        _data_fingerprint,
+        _layer,
+        build_bench_conf,
+        plan_benchmark,
+        prepare_dataset,
+        zoo_train_conf,
+    )
 
     spec = zoo_spec(root)
     if not spec.get("datasets"):
@@ -87,18 +90,13 @@ def zoo_items(root: Path, datasets: Sequence[str] = (), overrides: Sequence[str]
             raise Corri2pError(f"{root / 'zoo.yaml'}: {dataset}: bench preset "
                                f"{ds.get('bench')!r} runs dataset {conf.dataset!r}")
         plan = plan_benchmark(conf)
-        data = prepare_dataset(conf) if prepare else None
-        if data is None:
-            continue
+        data = prepare_dataset(conf)
         fingerprint = _data_fingerprint(data)
         seen: set[str] = set()
         for m in plan.methods:
             for role in m.networks():
                 name = m.network_name(role)
-                layer = zoo_layer(spec, dataset, conf.profile, name, m.protocol)
-                user = conf_to_dict(conf.net.get(name) or {}) if conf.net else {}
-                tconf = network_train_conf(m, conf.profile, str(data),
-                                           conf_to_dict(OmegaConf.merge(layer, user)), role)
+                tconf = zoo_train_conf(spec, conf, m, role, str(data), _layer(conf.net, name))
                 item = ZooItem(dataset, conf.profile, name, m.protocol, m, tconf, fingerprint,
                                network_code_version(m), data)
                 if item.key not in seen:
@@ -116,7 +114,14 @@ def build_zoo(root: Path | str = "", datasets: Sequence[str] = (), jobs: int = 2
     """Train what the zoo lacks and export it (module doc); returns one line per network."""
     from tqdm import tqdm
 
-    from .harness import _reusable_model, _run_folder, _run_jobs, _train_job, _train_seconds
+    from .harness import (
+        _reusable_model,
+        _run_folder,
+        _run_jobs,
+        _train_job,
+        _train_seconds,
+        _train_steps,
+    )
 
     root = zoo_root(root)
     items = zoo_items(root, datasets, overrides)
@@ -151,19 +156,17 @@ def build_zoo(root: Path | str = "", datasets: Sequence[str] = (), jobs: int = 2
                file=sys.stderr, disable=None)
     _run_jobs(_train_job, jobs_, jobs, bar)
     bar.close()
-    import h5py
-
     for item, run_dir, _ in todo:
-        from ..train import read_log
-
-        with h5py.File(item.data / item.tconf.train_file, "r") as f:
-            n = int(f.attrs["num_pairs"])
-        identity = train_identity(item.tconf)
+        steps = _train_steps(item.tconf, run_dir, item.data)
+        if not steps:
+            raise Corri2pError(f"{run_dir}: its training log or {item.tconf.train_file} cannot "
+                               "be read, so its steps are unknown; not exported")
         entry = export_entry(root, run_dir, dataset=item.dataset, profile=item.profile,
                              network=item.network, protocol=item.protocol,
-                             family=item.method.family.name, identity=identity,
+                             family=item.method.family.name,
+                             identity=train_identity(item.tconf),
                              fingerprint=item.fingerprint, code_version=item.code_version,
-                             steps=steps_of(identity, n, len(read_log(run_dir))),
+                             steps=steps,
                              train_seconds=_train_seconds(run_dir), command=_command(item))
         lines.append(f"{item.label}: exported {entry.path} ({entry.meta['steps']} steps)")
     return lines
