@@ -336,12 +336,27 @@ def test_build_zoo_trains_exports_and_resumes(tiny_data, tmp_path, monkeypatch):
     assert entry.meta["steps"] == 2 and entry.meta["config"]["epochs"] == 2
     assert build_zoo(zoo, jobs=1, dry_run=True) == [
         f"synth-kitti/cpu/corri2p@corrected: in the zoo ({entry.path.name})"]
+    shutil.copytree(entry.path, tmp_path / "kept")
     shutil.rmtree(entry.path)  # as if the export had been interrupted
     lines = build_zoo(zoo, jobs=1)
     assert any("trained (" in line and "exporting" in line for line in lines)
     assert [e.path.name for e in read_entries(zoo)] == [entry.path.name]
     lines, ok = check_zoo(zoo)
     assert ok and lines[0].endswith("current")
+    # a longer budget in the spec: the new entry supersedes the old one, which is removed
+    (zoo / "zoo.yaml").write_text(yaml.safe_dump({"datasets": {"synth-kitti": {
+        "bench": str(preset), "profiles": {"cpu": {"corri2p@corrected": {"epochs": 3}}}}}}))
+    # nothing is superseded before the new entry exists
+    assert not any("would remove" in line for line in build_zoo(zoo, jobs=1, dry_run=True))
+    lines = build_zoo(zoo, jobs=1)
+    (longer,) = read_entries(zoo)
+    assert longer.meta["steps"] == 3 and longer.path != entry.path and not entry.path.exists()
+    assert any(f"removed {entry.path.name} (2 steps), superseded by {longer.path.name}" in line
+               for line in lines)
+    shutil.rmtree(longer.path)
+    shutil.copytree(tmp_path / "kept", entry.path)  # the 2-step entry, for the harness below
+    (zoo / "zoo.yaml").write_text(yaml.safe_dump({"datasets": {"synth-kitti": {
+        "bench": str(preset), "profiles": {"cpu": {"corri2p@corrected": {"epochs": 2}}}}}}))
     lb = run_benchmark(BenchConf(methods=["corri2p"], data=str(tiny_data),
                                  protocols=["corrected"], net=net, zoo=str(zoo),
                                  leaderboards=str(tmp_path / "lb")))

@@ -85,6 +85,43 @@ def test_overlap_and_matching_fields(test_file, tmp_path):
     assert N == len(rows[0]["pc_overlap"])
 
 
+def test_scoring_reuses_the_test_pairs_only_while_the_file_is_unchanged(test_file, tmp_path):
+    """Pass two keeps the test pairs and their ground-truth overlaps between methods: scoring
+    with them kept equals scoring from the file, and a rewritten test file is read afresh."""
+    from factories import ATTRS, make_pair
+
+    from corri2p.data.pairs import write_pairs
+    from corri2p.eval import score
+
+    ids, T = _gt(test_file)
+    rows = []
+    with PairFile(test_file) as f:
+        for i in range(len(f)):
+            p = f[i]
+            uv, z = project(p["K"], transform_points(p["T_cam_pc"], p["points"].astype(float)))
+            inside = in_image_mask(uv, z, *f.field("image").shape[2:0:-1])
+            rows.append({"pair_id": ids[i], "T_est": T[i], "pc_overlap": inside.astype(np.uint8)})
+    pred = write_predictions(tmp_path / "p.h5", rows, {})
+
+    def scored(fresh):
+        if fresh:
+            score._MEMO["key"] = None
+        s = score_file(pred, test_file)
+        return s.summary["overlap_pc"], s.per_pair["overlap_pc_f2"].tolist()
+
+    first = scored(fresh=True)
+    assert first[0]["recall"] == pytest.approx(1.0)
+    assert scored(fresh=False) == first  # served from the kept pairs
+    # the same path, other ground truth: every camera turned 40 degrees
+    pairs = [make_pair(i) for i in range(6)]
+    for q in pairs:
+        q["T_cam_pc"] = ground_plane_transform(np.radians(40.0), 0.0, 0.0) @ q["T_cam_pc"]
+    write_pairs(test_file, pairs, ATTRS)
+    moved = scored(fresh=False)
+    assert moved == scored(fresh=True)
+    assert moved[0]["precision"] < 0.9 and moved != first
+
+
 def test_bad_predictions_files(test_file, tmp_path):
     bogus = tmp_path / "b.h5"
     bogus.write_text("nope")

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from omegaconf import OmegaConf
 
 import corri2p.methods as M
 from corri2p.data.pairs import PairDataset, PairFile
@@ -123,6 +124,28 @@ def test_method_config_errors_name_the_key(tmp_path):
     with pytest.raises(Corri2pError, match="mine.py: the family module fails to import: "
                                            "ModuleNotFoundError"):
         M.load_method(broken / "m.yaml")
+
+
+def test_training_configs_are_checked_at_load_and_kept(tmp_path):
+    """load_method finds a bad training key before anything trains; a prediction process may
+    skip that check (its parent made it), and the key still fails there when a config is
+    built. A training config is built once per process for the same inputs."""
+    bad = tmp_path / "m.yaml"
+    bad.write_text("family: corri2p\nnetwork: {train: {loss: {det_wieght: 0}}}\n")
+    with pytest.raises(Corri2pError, match="det_wieght"):
+        M.load_method(bad)
+    m = M.load_method(bad, check_training=False)
+    with pytest.raises(Corri2pError, match="det_wieght"):
+        M.network_train_conf(m, "cpu")
+    with pytest.raises(Corri2pError, match="solvr"):  # the options are still checked
+        (tmp_path / "o.yaml").write_text("family: corri2p\noptions: {solvr: x}\n")
+        M.load_method(tmp_path / "o.yaml", check_training=False)
+    m = ZOO["corri2p"]
+    a, b = M.network_train_conf(m, "cpu"), M.network_train_conf(m, "cpu")
+    assert a is b and OmegaConf.is_readonly(a)
+    c = M.network_train_conf(m, "cpu", overrides=["lr=0.5"])
+    assert c.lr == 0.5 and a.lr != 0.5
+    assert M.network_train_conf(m, "paper").epochs != a.epochs
 
 
 def test_network_confs():

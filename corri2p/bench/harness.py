@@ -25,6 +25,7 @@ the run says why.
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import sys
 import time
@@ -442,6 +443,10 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
                                                    str(test_file), str(mdir / "predictions.h5"),
                                                    conf.device, conf.max_test_pairs or None,
                                                    conf.threads)))
+    lb = Path(conf.leaderboards) if conf.leaderboards else leaderboards_dir() / conf.dataset
+    if conf.jobs > 1:  # longest first, so that no long job starts last and runs alone
+        predict_jobs = longest_first(predict_jobs, _predict_seconds(lb / "results.json"),
+                                     "predict ")
     _run_jobs(_predict_job, predict_jobs, conf.jobs, bar)
 
     test_set = test_set_fingerprint(test_file)
@@ -467,7 +472,6 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
         bar.update(1)
 
     bar.set_description("results")
-    lb = Path(conf.leaderboards) if conf.leaderboards else leaderboards_dir() / conf.dataset
     lb.mkdir(parents=True, exist_ok=True)
     kept = [e for e in load_entries(lb) if e.source == "submission"]
     names = {e.name for e in entries}
@@ -588,8 +592,35 @@ def _predict_job(args: tuple) -> None:
     path, protocol, options, runs, test_file, out, device, max_pairs, threads = args
     if device == "cpu" and threads:
         torch.set_num_threads(threads)
-    predict(load_method(path).under(protocol), runs, test_file, out, device=device,
-            max_pairs=max_pairs, options=options)
+    # the parent loaded and checked the method; this process only predicts with it
+    predict(load_method(path, check_training=False).under(protocol), runs, test_file, out,
+            device=device, max_pairs=max_pairs, options=options)
+
+
+def longest_first(jobs: list[tuple[str, Any]], seconds: dict[str, float], prefix: str = ""
+                  ) -> list[tuple[str, Any]]:
+    """``jobs`` (description, argument) by the ``seconds`` their names (descriptions without
+    ``prefix``) took last time, longest first; a job without a time counts as the longest;
+    ties keep their order."""
+    return sorted(jobs, key=lambda j: -seconds.get(j[0].removeprefix(prefix), math.inf))
+
+
+def _predict_seconds(results: Path) -> dict[str, float]:
+    """Per method, the seconds its predictions took in the leaderboard's last run (the pairs
+    times its mean network and solver times per pair); {} without a readable file. Only
+    orders the jobs: a method it lacks counts as the longest."""
+    try:
+        data = json.loads(results.read_text())
+        out = {}
+        for name, e in data.items():
+            s = e.get("summary", {})
+            if all(k in s for k in ("n_pairs", "time_net_s", "time_solver_s")):
+                t = float(s["n_pairs"]) * (float(s["time_net_s"]) + float(s["time_solver_s"]))
+                if math.isfinite(t):
+                    out[name] = t
+        return out
+    except (OSError, ValueError, TypeError, AttributeError, KeyError):
+        return {}
 
 
 def _run_jobs(fn: Any, jobs: list[tuple[str, Any]], n_jobs: int, bar: tqdm) -> None:

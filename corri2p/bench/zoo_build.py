@@ -141,7 +141,7 @@ def build_zoo(root: Path | str = "", datasets: Sequence[str] = (), jobs: int = 2
                          + (", resuming" if (run_dir / "checkpoint.pt").is_file() else ""))
             todo.append((item, run_dir, True))
     if dry_run:
-        return lines
+        return lines + _prune(root, items, dry_run=True)
     jobs_ = []
     for item, run_dir, train in todo:
         if not train:
@@ -169,6 +169,30 @@ def build_zoo(root: Path | str = "", datasets: Sequence[str] = (), jobs: int = 2
                              steps=steps,
                              train_seconds=_train_seconds(run_dir), command=_command(item))
         lines.append(f"{item.label}: exported {entry.path} ({entry.meta['steps']} steps)")
+    return lines + _prune(root, items)
+
+
+def _prune(root: Path, items: list[ZooItem], dry_run: bool = False) -> list[str]:
+    """Remove the entries that a current entry of the same network supersedes (one trained with
+    another config, on other data or by other code, for a network of ``items``); an item
+    without a current entry keeps its old ones. One line per entry removed."""
+    current: dict[tuple, Path] = {}
+    for item in items:
+        entry, _ = lookup(root, item.dataset, item.profile, item.network, item.protocol,
+                          train_identity(item.tconf), item.fingerprint, item.code_version)
+        if entry is not None:
+            current[(item.dataset, item.profile, item.network, item.protocol)] = entry.path
+    lines = []
+    for e in read_entries(root):
+        m = e.meta
+        now = current.get((m.get("dataset"), m.get("profile"), m.get("network"),
+                           m.get("protocol")))
+        if now is not None and now != e.path:
+            if not dry_run:
+                shutil.rmtree(e.path)
+            lines.append(f"{m['dataset']}/{m['profile']}/{m['network']}@{m['protocol']}: "
+                         f"{'would remove' if dry_run else 'removed'} {e.path.name} "
+                         f"({m.get('steps')} steps), superseded by {now.name}")
     return lines
 
 

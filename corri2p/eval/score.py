@@ -122,13 +122,49 @@ def score_predictions(pred: Predictions, test_file: str | Path,
         stride = pred.attrs.get("grid_stride")
         need_points = any(k in pred.extra for k in ("pc_overlap", "img_overlap", "corr_uv"))
         if need_points:
-            _overlap_and_matching(f, pred, rows, have, image_hw, stride, summary, curves, per_pair)
+            _overlap_and_matching(f, _pair_memo(test_file), pred, rows, have, image_hw, stride,
+                                  summary, curves, per_pair)
     return Scores(per_pair, summary, curves)
 
 
-def _overlap_and_matching(f: PairFile, pred: Predictions, rows: np.ndarray, have: np.ndarray,
-                          image_hw: tuple[int, int], stride: int, summary: dict[str, Any],
-                          curves: dict[str, np.ndarray], per_pair: pd.DataFrame) -> None:
+# What scoring reads of the test pairs and derives from them alone (points, K, T_cam_pc, the
+# ground-truth overlaps), kept for the last test file scored: a run scores every method
+# against one test file, and loading the pairs and their overlaps again for each method was
+# most of pass two's time. Keyed by the file's path, inode, size and mtime; the arrays are
+# read-only.
+_MEMO: dict[str, Any] = {"key": None, "items": {}}
+
+
+def _pair_memo(test_file: Path) -> dict[Any, Any]:
+    st = test_file.stat()
+    key = (str(test_file.resolve()), st.st_ino, st.st_size, st.st_mtime_ns)
+    if _MEMO["key"] != key:
+        _MEMO["key"], _MEMO["items"] = key, {}
+    return _MEMO["items"]
+
+
+def _memo(items: dict[Any, Any], key: tuple, make: Any, *args: Any) -> Any:
+    """``items[key]``, made as ``make(*args)`` (its arrays read-only) when missing."""
+    if key not in items:
+        value = make(*args)
+        for v in value.values() if isinstance(value, dict) else (value,):
+            if isinstance(v, np.ndarray):
+                v.setflags(write=False)
+        items[key] = value
+    return items[key]
+
+
+def _stored_pair(f: PairFile, i: int) -> dict[str, Any]:
+    pair = f[i]
+    return {"pair_id": pair["pair_id"], "K": np.array(pair["K"]),
+            "T_cam_pc": np.array(pair["T_cam_pc"]),
+            "points": pair["points"].astype(np.float64)}
+
+
+def _overlap_and_matching(f: PairFile, memo: dict[Any, Any], pred: Predictions,
+                          rows: np.ndarray, have: np.ndarray, image_hw: tuple[int, int],
+                          stride: int, summary: dict[str, Any], curves: dict[str, np.ndarray],
+                          per_pair: pd.DataFrame) -> None:
     H, W = image_hw
     if "img_overlap" in pred.extra or "corr_uv" in pred.extra:
         if H % stride or W % stride:
@@ -143,19 +179,21 @@ def _overlap_and_matching(f: PairFile, pred: Predictions, rows: np.ndarray, have
                                     f"grid_stride={stride} gives {w}x{h} on these test images")
     pc_scores, img_scores, match_errors = [], [], []
     for i in range(len(rows)):
-        pair = f[i]
+        pair = _memo(memo, ("pair", i), _stored_pair, f, i)
         K_grid = scale_intrinsics(pair["K"], 1.0 / stride)
-        pts = pair["points"].astype(np.float64)
+        pts = pair["points"]
         r = rows[i]
         if "pc_overlap" in pred.extra:
-            gt_pc = metrics.gt_point_overlap(pts, pair["T_cam_pc"], pair["K"], W, H)
+            gt_pc = _memo(memo, ("pc", i, W, H), metrics.gt_point_overlap, pts,
+                          pair["T_cam_pc"], pair["K"], W, H)
             pr = pred.extra["pc_overlap"][r].astype(bool) if have[i] else np.zeros_like(gt_pc)
             if pr.shape != gt_pc.shape:
                 raise InputError(pred.path, f"pc_overlap of {pair['pair_id']} has {pr.size} "
                                             f"flags for {gt_pc.size} points")
             pc_scores.append(metrics.point_overlap_scores(pr, gt_pc))
         if "img_overlap" in pred.extra:
-            gt_img = metrics.gt_pixel_overlap(pts, pair["T_cam_pc"], K_grid, w, h)
+            gt_img = _memo(memo, ("img", i, stride, w, h), metrics.gt_pixel_overlap, pts,
+                           pair["T_cam_pc"], K_grid, w, h)
             pr = pred.extra["img_overlap"][r].astype(bool) if have[i] else np.zeros_like(gt_img)
             if pr.shape != gt_img.shape:
                 raise InputError(pred.path, f"img_overlap has shape {pr.shape}, "

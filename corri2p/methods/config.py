@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import json
 import os
 import sys
 from collections.abc import Iterable, Mapping
@@ -48,7 +49,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from ..conf import build_conf
 from ..errors import Corri2pError
@@ -225,9 +226,13 @@ def load_family(name: str, module_path: str | Path = "") -> Family:
     return family
 
 
-def load_method(path: str | Path) -> Method:
+def load_method(path: str | Path, check_training: bool = True) -> Method:
     """Load and check one method config (see module doc); the method under the first of its
-    protocols (``corrected`` unless it runs under ``official`` only)."""
+    protocols (``corrected`` unless it runs under ``official`` only).
+
+    ``check_training=False`` skips building every training config of every protocol, role and
+    profile (the check that finds a bad training key before anything trains): for a process
+    that runs a method another process has already loaded (the harness's prediction jobs)."""
     path = Path(path)
     try:
         raw = OmegaConf.load(path)
@@ -280,6 +285,8 @@ def load_method(path: str | Path) -> Method:
     for protocol in conf.protocols:
         variant = method.under(protocol)
         variant.options()  # every option checked now, not after training
+        if not check_training:
+            continue
         for role in method.networks():
             for profile in PROFILES:  # every training key checked now, at every profile
                 network_train_conf(variant, profile, role=role)
@@ -375,9 +382,32 @@ def network_train_conf(method: Method, profile: str, data_dir: str = "",
     if isinstance(overrides, Mapping):
         layers.append(dict(overrides))
         overrides = ()
-    where = f"method {method.name} ({method.path}): {role} {method.network_name(role)}"
-    return build_train_conf(method.family, profile, *layers, overrides=list(overrides),
-                            where=where)
+    overrides = list(overrides)
+    key = json.dumps([method.family.name, method.family_path, profile, _plain(layers),
+                      overrides], sort_keys=True, default=str)
+    if key not in _TRAIN_CONFS:
+        where = f"method {method.name} ({method.path}): {role} {method.network_name(role)}"
+        _TRAIN_CONFS[key] = build_train_conf(method.family, profile, *layers,
+                                             overrides=overrides, where=where)
+    return _TRAIN_CONFS[key]
+
+
+# network_train_conf's results in this process, by their inputs: OmegaConf's merges cost a
+# quarter of a second a config, and a run asks for the same config many times (every method
+# that shares a network, the zoo's lookup, the checks of load_method). The configs are
+# read-only, so sharing one is safe.
+_TRAIN_CONFS: dict[str, DictConfig] = {}
+
+
+def _plain(x: Any) -> Any:
+    """Layers as plain JSON-able data (DictConfig nodes included), for a cache key."""
+    if isinstance(x, (DictConfig, ListConfig)):
+        return OmegaConf.to_container(x, resolve=True)
+    if isinstance(x, Mapping):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    return x
 
 
 def data_image_hw(data_dir: str | Path) -> tuple[int, int] | None:
