@@ -16,6 +16,13 @@ datasets:
         # PRESET=long-4000`; registration emerges near 1000 steps (leaderboards/perf/curve.md)
         corri2p@corrected: {epochs: 160, lr_step_epochs: 160, val: {every_epochs: 40}}
         deepi2p@corrected: {epochs: 160, lr_step_epochs: 128, val: {every_epochs: 40}}
+        # Table I's official rows, at the same budget and schedule (the cpu profile's constant lr
+        # replaces the paper's x0.25 step under both protocols: configs/train/cpu.yaml)
+        corri2p@official: {epochs: 160, lr_step_epochs: 160, val: {every_epochs: 40}}
+        deepi2p@official: {epochs: 160, lr_step_epochs: 128, val: {every_epochs: 40}}
+        # Table II's samplers: CorrI2P's descriptor network (Random/SIFT/ISS pick the points
+        # from it; Score uses its score head)
+        corri2p_desc@corrected: {epochs: 160, lr_step_epochs: 160, val: {every_epochs: 40}}
   synth-nuscenes:
     bench: nuscenes
     profiles:
