@@ -49,14 +49,11 @@ LOCK   := requirements.lock
 $(STAMP): pyproject.toml $(LOCK)
 	@$(MAKE) --no-print-directory system-deps
 	@[ -x $(PY) ] || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --no-compile -c $(LOCK) --upgrade pip setuptools
+	$(PY) -m pip install -q -c $(LOCK) --upgrade pip setuptools
 	# torch is pinned to 2.13.0 (CPU wheel on local disk) in pyproject.toml; installing it
 	# first keeps any later resolution from pulling a CUDA build.
-	$(PY) -m pip install -q --no-compile -c $(LOCK) torch==2.13.0
-	$(PY) -m pip install -q --no-compile -c $(LOCK) -e '.[dev,fast]'
-	# byte-compile on every core (pip compiles on one, which was a third of the install);
-	# like pip, ignore the few files that do not compile (torch's helpers for newer Pythons)
-	@echo "byte-compiling $(VENV)"; $(PY) -m compileall -q -j 0 $(VENV)/lib >/dev/null 2>&1 || true
+	$(PY) -m pip install -q -c $(LOCK) torch==2.13.0
+	$(PY) -m pip install -q -c $(LOCK) -e '.[dev,fast]'
 	@touch $(STAMP)
 
 # Re-resolve pyproject.toml's dependencies in a fresh environment and write $(LOCK) (run it

@@ -130,9 +130,11 @@ def test_code_version_follows_the_network_code(tmp_path, monkeypatch):
 
 def test_spec_layers_and_bad_spec(tmp_path):
     spec = zoo_spec(REPO / "zoo")
-    layer = zoo_layer(spec, "synth-kitti", "cpu", "corri2p", "corrected")
-    assert layer["epochs"] * 25 >= 4000  # Table I's CorrI2P: at least 4000 steps
-    assert zoo_layer(spec, "synth-kitti", "cpu", "corri2p", "official") == {}
+    for net, protocol in (("corri2p", "corrected"), ("corri2p", "official"),
+                          ("deepi2p", "corrected"), ("deepi2p", "official"),
+                          ("corri2p_desc", "corrected")):  # Tables I and II: >= 4000 steps
+        assert zoo_layer(spec, "synth-kitti", "cpu", net, protocol)["epochs"] * 25 >= 4000
+    assert zoo_layer(spec, "synth-kitti", "cpu", "corri2p_noattn", "corrected") == {}
     (tmp_path / "zoo.yaml").write_text("datasets: [1, 2]\n")
     with pytest.raises(Corri2pError, match="zoo.yaml: expected a mapping"):
         zoo_spec(tmp_path)
