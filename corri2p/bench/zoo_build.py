@@ -126,12 +126,14 @@ def build_zoo(root: Path | str = "", datasets: Sequence[str] = (), jobs: int = 2
     root = zoo_root(root)
     items = zoo_items(root, datasets, overrides)
     lines, todo = [], []
+    current: dict[tuple, Path] = {}  # (dataset, profile, network, protocol) -> current entry
     for item in items:
         entry, _ = lookup(root, item.dataset, item.profile, item.network, item.protocol,
                           train_identity(item.tconf), item.fingerprint, item.code_version)
         run_dir = _run_folder(outputs_dir() / item.dataset / item.profile / "networks",
                               item.network, item.key)
         if entry is not None:
+            current[_slot(item)] = entry.path
             lines.append(f"{item.label}: in the zoo ({entry.path.name})")
         elif (run_dir / "model.pt").is_file() and _reusable_model(run_dir):
             lines.append(f"{item.label}: trained ({run_dir}); exporting")
@@ -141,7 +143,7 @@ def build_zoo(root: Path | str = "", datasets: Sequence[str] = (), jobs: int = 2
                          + (", resuming" if (run_dir / "checkpoint.pt").is_file() else ""))
             todo.append((item, run_dir, True))
     if dry_run:
-        return lines + _prune(root, items, dry_run=True)
+        return lines + _prune(root, current, dry_run=True)
     jobs_ = []
     for item, run_dir, train in todo:
         if not train:
@@ -168,20 +170,20 @@ def build_zoo(root: Path | str = "", datasets: Sequence[str] = (), jobs: int = 2
                              fingerprint=item.fingerprint, code_version=item.code_version,
                              steps=steps,
                              train_seconds=_train_seconds(run_dir), command=_command(item))
+        current[_slot(item)] = entry.path
         lines.append(f"{item.label}: exported {entry.path} ({entry.meta['steps']} steps)")
-    return lines + _prune(root, items)
+    return lines + _prune(root, current)
 
 
-def _prune(root: Path, items: list[ZooItem], dry_run: bool = False) -> list[str]:
+def _slot(item: ZooItem) -> tuple[str, str, str, str]:
+    return item.dataset, item.profile, item.network, item.protocol
+
+
+def _prune(root: Path, current: dict[tuple, Path], dry_run: bool = False) -> list[str]:
     """Remove the entries that a current entry of the same network supersedes (one trained with
-    another config, on other data or by other code, for a network of ``items``); an item
-    without a current entry keeps its old ones. One line per entry removed."""
-    current: dict[tuple, Path] = {}
-    for item in items:
-        entry, _ = lookup(root, item.dataset, item.profile, item.network, item.protocol,
-                          train_identity(item.tconf), item.fingerprint, item.code_version)
-        if entry is not None:
-            current[(item.dataset, item.profile, item.network, item.protocol)] = entry.path
+    another config, on other data or by other code); ``current``: the current entry of each
+    (dataset, profile, network, protocol) built here, found or just exported (a network
+    without one keeps its old entries). One line per entry removed."""
     lines = []
     for e in read_entries(root):
         m = e.meta
