@@ -14,7 +14,7 @@ import pykitti
 import pytest
 
 from corri2p.geometry import in_image_mask, project, transform_points
-from corri2p.synth import generate_kitti, render_object_ids
+from corri2p.synth import generate_kitti, kitti_parts, render_object_ids
 from corri2p.synth.kitti_writer import camera_offset
 from corri2p.synth.scene import CLS
 from corri2p.synth.truth import kitti_visible
@@ -144,11 +144,28 @@ def test_scene_content_and_texture(synth_kitti_root, synth_kitti_ids):
 
 
 def test_same_seed_same_bytes_and_other_seed_differs(synth_kitti_root, tmp_path):
-    again = generate_kitti(tmp_path / "a", sequences=["00"], frames=3, seed=0, size="tiny")
+    # written in parts by 2 processes (one frame each), byte-identical to the fixture's
+    # sequence written whole in one process
+    again = generate_kitti(tmp_path / "a", sequences=["00"], frames=3, seed=0, size="tiny",
+                           workers=2)
     assert _files(again, "00") == _files(synth_kitti_root, "00")
+    assert len((again / "poses" / "00.txt").read_text().splitlines()) == 3
     other = generate_kitti(tmp_path / "b", sequences=["00"], frames=1, seed=1, size="tiny")
     a = (other / "sequences/00/velodyne/000000.bin").read_bytes()
     assert a != (synth_kitti_root / "sequences/00/velodyne/000000.bin").read_bytes()
+
+
+def test_parallel_parts_cover_every_frame_once_largest_first():
+    counts = {"00": 100, "01": 50, "09": 40, "10": 40}
+    parts = kitti_parts(counts, workers=2)
+    sizes = [len(fr) for _, fr in parts]
+    assert sizes == sorted(sizes, reverse=True) and max(sizes) <= 29  # ceil(230 / 8)
+    for seq, n in counts.items():
+        covered = sorted(k for s, fr in parts if s == seq for k in fr)
+        assert covered == list(range(n)), seq
+    assert kitti_parts({"00": 3}, workers=1) == [("00", range(0, 1)), ("00", range(1, 2)),
+                                                 ("00", range(2, 3))]
+    assert kitti_parts({"00": 5}, workers=1, per_worker=1) == [("00", range(0, 5))]
 
 
 def test_refuses_to_overwrite(synth_kitti_root):

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import shutil
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
@@ -21,7 +21,7 @@ from ..errors import Corri2pError
 from .lidar import hdl32, hdl64
 from .truth import render_object_ids, render_object_ids_nuscenes, update_meta
 
-__all__ = ["generate_kitti", "generate_nuscenes", "render_object_ids",
+__all__ = ["generate_kitti", "generate_nuscenes", "kitti_parts", "render_object_ids",
            "render_object_ids_nuscenes", "SIZES", "MINI_SCENES"]
 
 
@@ -59,12 +59,27 @@ def _prepare_out(paths: list[Path], overwrite: bool) -> None:
         shutil.rmtree(p) if p.is_dir() else p.unlink()
 
 
-def _kitti_job(args):
+def _kitti_job(args) -> list[str]:
     from .kitti_writer import write_sequence
 
-    root, seq, n, seed, az, ids_root = args
-    write_sequence(root, seq, n, seed, hdl64(az), ids_root=ids_root)
-    return n
+    root, seq, n, seed, az, ids_root, frames = args
+    return write_sequence(root, seq, n, seed, hdl64(az), ids_root=ids_root, frames=frames)
+
+
+def kitti_parts(counts: dict[str, int], workers: int, per_worker: int = 4
+                ) -> list[tuple[str, range]]:
+    """The (sequence, frames) jobs of a parallel KITTI generation, largest first: each
+    sequence in near-equal parts of at most ``ceil(total / (per_worker * workers))`` frames,
+    so that no long sequence runs alone at the end (each part rebuilds its sequence's scene,
+    about a second)."""
+    total = sum(counts.values())
+    cap = max(1, -(-total // (per_worker * max(1, workers))))
+    parts = []
+    for seq, n in counts.items():
+        k = max(1, -(-n // cap))
+        edges = [round(i * n / k) for i in range(k + 1)]
+        parts += [(seq, range(a, b)) for a, b in zip(edges, edges[1:]) if b > a]
+    return sorted(parts, key=lambda p: -len(p[1]))  # stable: same-size parts keep their order
 
 
 def generate_kitti(out: str | Path, sequences: tuple[str, ...] | list[str] | None = None,
@@ -79,7 +94,8 @@ def generate_kitti(out: str | Path, sequences: tuple[str, ...] | list[str] | Non
         frames: frames per sequence (default: per sequence from ``size``).
         seed: the same seed gives byte-identical files.
         az_step_deg: LiDAR azimuth step (HDL-64E: 0.2; coarser gives fewer points, faster).
-        workers: processes, one sequence each (results do not depend on it).
+        workers: processes, each writing parts of sequences (:func:`kitti_parts`; the files
+            do not depend on it).
         ids_out: optional folder for per-pixel and per-point object ids (tests).
     """
     sz = SIZES[size]
@@ -92,17 +108,27 @@ def generate_kitti(out: str | Path, sequences: tuple[str, ...] | list[str] | Non
     ids_root = Path(ids_out) if ids_out is not None else None
     update_meta(out, "sequences", {s: {"seed": seed, "frames": counts[s], "az_step_deg": az}
                                    for s in seqs}, format="kitti")
-    jobs = [(out, s, counts[s], seed, az, ids_root) for s in seqs]
     with tqdm(total=sum(counts.values()), desc="synth kitti", unit="frame") as bar:
         if workers <= 1:
             from .kitti_writer import write_sequence
 
-            for root, s, n, sd, a, ir in jobs:
-                write_sequence(root, s, n, sd, hdl64(a), ids_root=ir, progress=bar)
+            for s in seqs:
+                write_sequence(out, s, counts[s], seed, hdl64(az), ids_root=ids_root,
+                               progress=bar)
         else:
+            parts = kitti_parts(counts, workers)
+            poses: dict[tuple[str, int], list[str]] = {}
             with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as ex:
-                for n in ex.map(_kitti_job, jobs):
-                    bar.update(n)
+                futures = {ex.submit(_kitti_job, (out, s, counts[s], seed, az, ids_root, fr)):
+                           (s, fr) for s, fr in parts}
+                for fut in as_completed(futures):
+                    s, fr = futures[fut]
+                    poses[s, fr.start] = fut.result()
+                    bar.update(len(fr))
+            (out / "poses").mkdir(parents=True, exist_ok=True)
+            for s in seqs:  # each sequence's pose lines, its parts in frame order
+                lines = [ln for (q, _), part in sorted(poses.items()) if q == s for ln in part]
+                (out / "poses" / f"{s}.txt").write_text("".join(lines))
     return out
 
 

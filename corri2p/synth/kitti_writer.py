@@ -145,8 +145,15 @@ def setup_sequence(seq: str, n_frames: int, seed: int) -> SequenceSetup:
 
 
 def write_sequence(root: Path, seq: str, n_frames: int, seed: int, lidar: LidarModel,
-                   ids_root: Path | None = None, progress=None) -> None:
-    """Generate and write sequence ``seq`` (``n_frames`` frames) under ``root``.
+                   ids_root: Path | None = None, progress=None, frames: range | None = None
+                   ) -> list[str]:
+    """Generate and write sequence ``seq`` (``n_frames`` frames) under ``root``; return the
+    frames' lines of ``poses/XX.txt``.
+
+    ``frames``: write only these frames (default: all); every frame is drawn from its own seed
+    and the sequence's setup, so a sequence written in parts is byte-identical to one written
+    whole. The part with frame 0 also writes ``calib.txt`` and ``times.txt``; ``poses/XX.txt``
+    is written only by a whole sequence (the caller of the parts joins their lines).
 
     ``ids_root`` (optional, test use): also write per-pixel object ids
     ``ids_root/sequences/XX/image_{2,3}/%06d.png`` (uint16) and per-point object ids
@@ -160,16 +167,20 @@ def write_sequence(root: Path, seq: str, n_frames: int, seed: int, lidar: LidarM
     seq_dir = root / "sequences" / seq
     for sub in ("image_2", "image_3", "velodyne"):
         (seq_dir / sub).mkdir(parents=True, exist_ok=True)
-    (root / "poses").mkdir(parents=True, exist_ok=True)
-    (seq_dir / "calib.txt").write_text(text)
-    (seq_dir / "times.txt").write_text("".join(f"{t:e}\n" for t in times))
+    frames = range(n_frames) if frames is None else frames
+    whole = frames == range(n_frames)  # ranges compare as sequences
+    if frames and not (0 <= frames[0] and frames[-1] < n_frames):
+        raise ValueError(f"frames {frames} outside the {n_frames} frames of sequence {seq}")
+    if frames and frames[0] == 0:
+        (seq_dir / "calib.txt").write_text(text)
+        (seq_dir / "times.txt").write_text("".join(f"{t:e}\n" for t in times))
     if ids_root is not None:
         for sub in ("image_2", "image_3", "velodyne"):
             (ids_root / "sequences" / seq / sub).mkdir(parents=True, exist_ok=True)
 
     poses = []
     T_cam0first_map = se3_inverse(st.T_map_cam(0, 0))
-    for k in range(n_frames):
+    for k in frames:
         T_map_velo = st.T_map_velo(k)
         poses.append(_fmt_pose(exact.compose(T_cam0first_map, st.T_map_cam(k, 0))))
         name = f"{k:06d}"
@@ -190,7 +201,10 @@ def write_sequence(root: Path, seq: str, n_frames: int, seed: int, lidar: LidarM
                     pts["obj"].astype(np.uint16))
         if progress is not None:
             progress.update(1)
-    (root / "poses" / f"{seq}.txt").write_text("".join(poses))
+    if whole:
+        (root / "poses").mkdir(parents=True, exist_ok=True)
+        (root / "poses" / f"{seq}.txt").write_text("".join(poses))
+    return poses
 
 
 def _fmt_pose(T: np.ndarray) -> str:
