@@ -4,6 +4,8 @@ structure, pipelines on perfect network outputs, and one smoke test per register
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -367,6 +369,61 @@ def test_smoke_every_method(name, protocol, data, runs, tmp_path):
     assert scores.summary["n_predicted"] == 2
     if m.conf.options.get("img_sampler") == "gt":  # the oracle sampler: exact overlap
         assert scores.per_pair["overlap_img_precision"][:2].min() == 1.0
+
+
+def _same_predictions(a, b):
+    assert list(a.pair_id) == list(b.pair_id)
+    np.testing.assert_array_equal(a.T_est, b.T_est)
+    np.testing.assert_array_equal(a.valid, b.valid)
+    assert set(a.extra) == set(b.extra)
+    for key in set(a.extra) - {"time_net_s", "time_solver_s"}:
+        for x, y in zip(a.extra[key], b.extra[key]):
+            np.testing.assert_array_equal(x, y, err_msg=key)
+    for key in ("num_params", "size_mb", "gflops", "peak_memory_mb", "num_points", "options"):
+        assert a.attrs[key] == b.attrs[key], key
+
+
+def test_methods_sharing_networks_predict_as_they_do_alone(data, runs, tmp_path, monkeypatch):
+    """predict_group loads a network that several methods share once and runs it once a pair;
+    every method's file is the one it gets alone (the Score rows share CorrI2P's network as
+    their score network, Grid Cls. and DeepI2P share one network; corri2p_n5120 has its
+    own)."""
+    import importlib
+
+    P = importlib.import_module("corri2p.methods.predict")  # the module, not the function
+
+    names = ["corri2p", "sampler_random_score", "sampler_random_random", "corri2p_n5120",
+             "grid_cls_epnp", "deepi2p_2d", "corri2p_fastpnp"]
+    loaded, calls = [], {}
+    real_load = P.load_network
+
+    def counting_load(path, family, device="cpu"):
+        model, conf = real_load(path, family, device)
+        loaded.append(Path(path).name)
+        forward = model.forward
+
+        def counted(*a, **kw):
+            calls[Path(path).name] = calls.get(Path(path).name, 0) + 1
+            return forward(*a, **kw)
+
+        model.forward = counted
+        return model, conf
+
+    monkeypatch.setattr(P, "load_network", counting_load)
+    tasks = [M.PredictTask(ZOO[n], _runs_of(ZOO[n], runs), tmp_path / f"group-{n}.h5")
+             for n in names]
+    together = M.predict_group(tasks, data / "test.h5", max_pairs=2)
+    assert together == [t.out_path for t in tasks]
+    # corri2p, corri2p_desc, corri2p_n5120 and deepi2p, each loaded once; each forward: the
+    # two model-statistics passes, then one a pair
+    assert sorted(loaded) == sorted({r.name for n in names for r in _runs_of(ZOO[n], runs)
+                                     .values()}) and len(loaded) == 4
+    assert set(calls.values()) == {2 + 2}
+    monkeypatch.undo()
+    for n, path in zip(names, together):
+        alone = M.predict(ZOO[n], _runs_of(ZOO[n], runs), data / "test.h5",
+                          tmp_path / f"alone-{n}.h5", max_pairs=2)
+        _same_predictions(read_predictions(path), read_predictions(alone))
 
 
 # --- evaluation of a fixed checkpoint is reproducible -----------------------------------------

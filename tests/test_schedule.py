@@ -1,8 +1,9 @@
-"""The harness's job order: the jobs that took longest last time start first."""
+"""The harness's prediction jobs: methods sharing a network share a job, and the jobs that took
+longest last time start first."""
 
 import json
 
-from corri2p.bench.harness import _predict_seconds, longest_first
+from corri2p.bench.harness import _predict_seconds, longest_first, share_groups
 
 
 def _results(tmp_path, times):
@@ -29,3 +30,28 @@ def test_no_times_keep_the_order(tmp_path):
         assert _predict_seconds(path) == {}
     jobs = [("predict x", 1), ("predict y", 2)]
     assert longest_first(jobs, {}, "predict ") == jobs
+
+
+def test_methods_sharing_a_network_share_a_job():
+    nets = {"a": ("n1",), "b": ("n2",), "c": ("n1", "n3"), "d": ("n3",), "e": ("n4",)}
+    seconds = {"a": 1.0, "b": 1.0, "c": 1.0, "d": 1.0, "e": 1.0}
+    # a-c share n1 and c-d n3: one job, whose 3 s stay under the 5 s of one process's share
+    assert share_groups(nets, seconds, jobs=1) == [["a", "c", "d"], ["b"], ["e"]]
+    assert share_groups({}, {}, jobs=2) == []
+
+
+def test_a_job_larger_than_a_process_share_is_split_balanced():
+    nets = {"fast": ("net",), "slow1": ("net",), "slow2": ("net",), "other": ("x",)}
+    seconds = {"fast": 2.0, "slow1": 50.0, "slow2": 40.0, "other": 8.0}
+    # 100 s over 2 processes: the 92 s job is split in two, the largest first onto the least
+    # loaded part (slow1 | slow2, then fast onto slow2's part)
+    groups = share_groups(nets, seconds, jobs=2)
+    assert groups == [["fast", "slow2"], ["slow1"], ["other"]]
+    assert sorted(n for g in groups for n in g) == sorted(nets)
+    # one process: nothing to balance, the shared network runs once
+    assert share_groups(nets, seconds, jobs=1) == [["fast", "slow1", "slow2"], ["other"]]
+    # without recorded seconds every method counts the same (1 s): 4 s over 2 processes
+    assert share_groups(nets, {}, jobs=2) == [["fast", "slow2"], ["slow1"], ["other"]]
+    # a method without a time counts as the mean of the known ones
+    assert share_groups(nets, {"fast": 1.0, "slow1": 1.0, "other": 100.0}, jobs=2) == [
+        ["fast", "slow1", "slow2"], ["other"]]

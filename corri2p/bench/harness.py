@@ -428,7 +428,7 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
                     "progress": conf.jobs <= 1}))))
     _run_jobs(_train_job, train_jobs, conf.jobs, bar)
 
-    predict_jobs = []
+    to_predict: dict[str, tuple] = {}  # method -> what its job needs
     for stage in (s for s in stages if s.kind == "predict"):
         m, mdir = methods[stage.name]
         mdir.mkdir(parents=True, exist_ok=True)
@@ -438,15 +438,20 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
                    "networks": {r: conf_to_dict(networks[d][0]) for r, d in runs.items()},
                    "network_runs": {r: str(d) for r, d in runs.items()},
                    "data": str(data), "test_fingerprint": fingerprint}, mdir / "conf.yaml")
-        predict_jobs.append((f"predict {m.name}", (str(m.path), m.protocol, plan.options[m.name],
-                                                   {r: str(d) for r, d in runs.items()},
-                                                   str(test_file), str(mdir / "predictions.h5"),
-                                                   conf.device, conf.max_test_pairs or None,
-                                                   conf.threads)))
+        to_predict[m.name] = (str(m.path), m.protocol, plan.options[m.name],
+                              {r: str(d) for r, d in runs.items()}, str(mdir / "predictions.h5"))
     lb = Path(conf.leaderboards) if conf.leaderboards else leaderboards_dir() / conf.dataset
+    seconds = _predict_seconds(lb / "results.json")
+    predict_jobs, job_seconds = [], {}
+    for names in share_groups({n: tuple(sorted(t[3].values())) for n, t in to_predict.items()},
+                              seconds, conf.jobs):
+        desc = names[0] + (f" (+{len(names) - 1} sharing its networks)" if len(names) > 1 else "")
+        job_seconds[desc] = sum(seconds.get(n, math.inf) for n in names)
+        predict_jobs.append((f"predict {desc}", ([to_predict[n] for n in names], str(test_file),
+                                                 conf.device, conf.max_test_pairs or None,
+                                                 conf.threads)))
     if conf.jobs > 1:  # longest first, so that no long job starts last and runs alone
-        predict_jobs = longest_first(predict_jobs, _predict_seconds(lb / "results.json"),
-                                     "predict ")
+        predict_jobs = longest_first(predict_jobs, job_seconds, "predict ")
     _run_jobs(_predict_job, predict_jobs, conf.jobs, bar)
 
     test_set = test_set_fingerprint(test_file)
@@ -586,15 +591,66 @@ def _train_job(args: tuple) -> None:
     train(tconf, load_family(family, family_path))
 
 
-def _predict_job(args: tuple) -> None:
-    from ..methods import load_method, predict
+def _predict_job(args: tuple) -> int:
+    """Predict a job of :func:`share_groups` (its methods at once); returns how many."""
+    from ..methods import load_method
+    from ..methods.predict import PredictTask, predict_group
 
-    path, protocol, options, runs, test_file, out, device, max_pairs, threads = args
+    methods, test_file, device, max_pairs, threads = args
     if device == "cpu" and threads:
         torch.set_num_threads(threads)
-    # the parent loaded and checked the method; this process only predicts with it
-    predict(load_method(path, check_training=False).under(protocol), runs, test_file, out,
-            device=device, max_pairs=max_pairs, options=options)
+    # the parent loaded and checked the methods; this process only predicts with them
+    tasks = [PredictTask(load_method(path, check_training=False).under(protocol), runs, out,
+                         options) for path, protocol, options, runs, out in methods]
+    predict_group(tasks, test_file, device=device, max_pairs=max_pairs)
+    return len(tasks)
+
+
+def share_groups(networks: dict[str, tuple[str, ...]], seconds: dict[str, float], jobs: int
+                 ) -> list[list[str]]:
+    """The methods (``networks``: method -> its network run folders) in prediction jobs:
+    methods that share a network run go in one job (:func:`corri2p.methods.predict_group`
+    runs a shared network once a pair), unless that job would take more than
+    ``1 / jobs`` of all the ``seconds`` (the last run's, :func:`_predict_seconds`; a method
+    without one counts as the mean of those known, 1 without any): such a job is split into
+    parts of balanced seconds (largest first onto the least loaded part), so that every
+    process still has work. Methods keep their order in a job, jobs the order of their first
+    method."""
+    names = list(networks)
+    parent = {n: n for n in names}
+
+    def root(n: str) -> str:
+        while parent[n] != n:
+            parent[n] = n = parent[parent[n]]
+        return n
+
+    owner: dict[str, str] = {}
+    for n in names:
+        for run in networks[n]:
+            if run in owner:
+                parent[root(n)] = root(owner[run])
+            else:
+                owner[run] = n
+    groups: dict[str, list[str]] = {}
+    for n in names:
+        groups.setdefault(root(n), []).append(n)
+    known = [seconds[n] for n in names if math.isfinite(seconds.get(n, math.inf))]
+    default = sum(known) / len(known) if known else 1.0
+    cost = {n: seconds[n] if math.isfinite(seconds.get(n, math.inf)) else default
+            for n in names}
+    cap = sum(cost.values()) / max(1, jobs)
+    out: list[list[str]] = []
+    for members in groups.values():
+        total = sum(cost[n] for n in members)
+        k = min(len(members), max(1, math.ceil(total / cap - 1e-9))) if cap > 0 else 1
+        parts: list[list[str]] = [[] for _ in range(k)]
+        load = [0.0] * k
+        for n in sorted(members, key=lambda n: -cost[n]):  # stable: ties keep their order
+            i = load.index(min(load))
+            parts[i].append(n)
+            load[i] += cost[n]
+        out += [sorted(p, key=names.index) for p in parts]
+    return sorted(out, key=lambda p: names.index(p[0]))
 
 
 def longest_first(jobs: list[tuple[str, Any]], seconds: dict[str, float], prefix: str = ""
@@ -625,12 +681,12 @@ def _predict_seconds(results: Path) -> dict[str, float]:
 
 def _run_jobs(fn: Any, jobs: list[tuple[str, Any]], n_jobs: int, bar: tqdm) -> None:
     """Run ``fn(arg)`` for each (description, arg): in this process, or in ``n_jobs`` spawned
-    processes (each keeps its own torch threads setting; a failure stops the run)."""
+    processes (each keeps its own torch threads setting; a failure stops the run). ``fn``
+    returns the number of the bar's stages it did (None: one)."""
     if n_jobs <= 1 or len(jobs) <= 1:
         for desc, arg in jobs:
             bar.set_description(desc)
-            fn(arg)
-            bar.update(1)
+            bar.update(fn(arg) or 1)
         return
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -642,7 +698,6 @@ def _run_jobs(fn: Any, jobs: list[tuple[str, Any]], n_jobs: int, bar: tqdm) -> N
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in finished:
                 pending.pop(fut)
-                fut.result()  # re-raises the job's error here
-                bar.update(1)
+                bar.update(fut.result() or 1)  # re-raises the job's error here
             if pending:
                 bar.set_description(", ".join(list(pending.values())[:n_jobs]))

@@ -24,9 +24,10 @@ from .config import (
 )
 from .family import PROTOCOLS, Family, Pipeline, ProtocolLayer
 from .networks import network_train_conf
-from .predict import load_network, predict
+from .predict import PredictTask, load_network, predict, predict_group
 
 __all__ = ["GROUPS", "PROTOCOLS", "Family", "Pipeline", "ProtocolLayer", "Method", "MethodConf",
            "NetworkConf",
            "load_family", "load_method", "load_methods", "method_dirs", "zoo_dir", "select",
-           "describe_methods", "network_train_conf", "predict", "load_network"]
+           "describe_methods", "network_train_conf", "predict", "predict_group", "PredictTask",
+           "load_network"]

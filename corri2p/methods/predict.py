@@ -1,6 +1,8 @@
 """Pass one for a method: run its network(s) on the test pairs, its pipeline on each pair's
 outputs, and write a predictions file (``corri2p.eval.predictions``) that
-``corri2p.eval.score`` scores.
+``corri2p.eval.score`` scores. :func:`predict_group` does it for several methods at once and
+runs a network they share once a pair (the harness's jobs: ``corri2p.bench.harness
+.share_groups``); each file is the one :func:`predict` writes alone.
 
 The pipeline (:mod:`corri2p.methods.pipelines`) gets ``out``, the network outputs of one pair
 as numpy arrays without the batch axis (with a ``score_network``, its ``img_score`` /
@@ -29,6 +31,7 @@ import json
 import time
 import weakref
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -47,7 +50,8 @@ from ..train.checkpoint import load_checkpoint
 from .config import Method
 from .family import Family
 
-__all__ = ["load_network", "model_stats", "predict", "subsample_index"]
+__all__ = ["PredictTask", "load_network", "model_stats", "predict", "predict_group",
+           "subsample_index"]
 
 
 def load_network(path: str | Path, family: Family, device: str | torch.device = "cpu"
@@ -184,20 +188,42 @@ def _oracle(batch: dict, image_hw: tuple[int, int]) -> Callable[[int], tuple]:
 
 
 def _numpy_out(out: dict, b: int = 0) -> dict[str, np.ndarray]:
-    return {k: v[b].float().cpu().numpy() for k, v in out.items() if torch.is_tensor(v)}
+    """Item ``b`` of the tensor outputs as numpy copies (pipelines sharing a forward pass
+    cannot change each other's outputs)."""
+    return {k: np.array(v[b].float().cpu().numpy()) for k, v in out.items()
+            if torch.is_tensor(v)}
 
 
-def _propagate(flags_seen: np.ndarray, keep: np.ndarray, stored_points: np.ndarray
-               ) -> np.ndarray:
-    """Per stored point: the flag of the nearest point seen by the network."""
+def _nearest_seen(keep: np.ndarray, stored_points: np.ndarray) -> np.ndarray | None:
+    """Per stored point, the index (into ``keep``) of its nearest point seen by the network;
+    None when it saw every point."""
     if len(keep) == len(stored_points):
-        return flags_seen.astype(np.uint8)
+        return None
     from scipy.spatial import cKDTree
 
-    out = np.zeros(len(stored_points), np.uint8)
-    _, nn = cKDTree(stored_points[keep]).query(stored_points, k=1)
-    out[:] = flags_seen[nn]
+    return cKDTree(stored_points[keep]).query(stored_points, k=1)[1]
+
+
+def _propagate(flags_seen: np.ndarray, nearest: np.ndarray | None) -> np.ndarray:
+    """Per stored point: the flag of the nearest point seen by the network
+    (:func:`_nearest_seen`)."""
+    if nearest is None:
+        return flags_seen.astype(np.uint8)
+    out = np.zeros(len(nearest), np.uint8)
+    out[:] = flags_seen[nearest]
     return out
+
+
+@dataclass
+class PredictTask:
+    """One method of :func:`predict_group`: ``runs`` and ``options`` as in :func:`predict`,
+    and the predictions file it writes."""
+
+    method: Method
+    runs: str | Path | Mapping[str, Any]
+    out_path: str | Path
+    options: Mapping[str, Any] | None = None
+    num_points: int | None = None
 
 
 def predict(method: Method, runs: str | Path | Mapping[str, Any], test_file: str | Path,
@@ -217,81 +243,161 @@ def predict(method: Method, runs: str | Path | Mapping[str, Any], test_file: str
         options: the pipeline's options (default ``method.options()``).
     Returns: ``out_path``.
     """
-    dev = torch.device(device)
-    paths = _runs_by_role(method, runs)
-    nets = {r: load_network(p, method.family, dev) for r, p in paths.items()}
-    model, train_conf = nets["network"]
-    score_model = nets["score_network"][0] if "score_network" in nets else None
-    opt = dict(options) if options is not None else method.options()
-    run = method.family.pipeline(method.pipeline).run
-    n = num_points if num_points is not None else int(train_conf.get("num_points", 0) or 0)
-    ds = PairDataset(test_file, train=False, crop_hw=model.image_hw, num_points=n or None,
-                     seed=seed)
+    task = PredictTask(method, runs, out_path, options, num_points)
+    return predict_group([task], test_file, device, max_pairs, seed, progress)[0]
+
+
+@dataclass
+class _View:
+    """What a network sees of the test pairs: its crop and point count, and the current pair."""
+
+    ds: PairDataset
+    i: int = -1
+    item: dict | None = None
+    batch: dict | None = None
+    keep: np.ndarray | None = None
+    stored: np.ndarray | None = None
+    nearest: np.ndarray | None | bool = False  # False: not computed for this pair yet
+
+
+def predict_group(tasks: list[PredictTask], test_file: str | Path, device: str = "cpu",
+                  max_pairs: int | None = None, seed: int = 0, progress: bool = False
+                  ) -> list[Path]:
+    """:func:`predict` for several methods at once, pair by pair: a network that several
+    methods use (the same run folder, family and view of the pairs) is loaded once and run
+    once per pair, and each method's pipeline gets its own copy of the outputs. Every draw is
+    seeded by (seed, pair, method) or (seed, pair), so each file is the one :func:`predict`
+    writes for its method alone (timings aside; a method's ``time_net_s`` is the forward time
+    of its networks). Returns the predictions files, in the order of ``tasks``."""
     from ..data.pairs import PairFile
 
+    dev = torch.device(device)
+    nets: dict[tuple[Path, str], tuple[torch.nn.Module, dict[str, Any]]] = {}
+    views: dict[tuple, _View] = {}
+    plans = []
+    for t in tasks:
+        fam = t.method.family.name
+        paths = _runs_by_role(t.method, t.runs)
+        keys = {r: (p.resolve(), fam) for r, p in paths.items()}
+        for r, p in paths.items():
+            if keys[r] not in nets:
+                nets[keys[r]] = load_network(p, t.method.family, dev)
+        model, train_conf = nets[keys["network"]]
+        n = t.num_points if t.num_points is not None else int(train_conf.get("num_points", 0)
+                                                                  or 0)
+        vkey = (tuple(model.image_hw), n or None)
+        if vkey not in views:
+            views[vkey] = _View(PairDataset(test_file, train=False, crop_hw=model.image_hw,
+                                            num_points=n or None, seed=seed))
+        opt = dict(t.options) if t.options is not None else t.method.options()
+        plans.append(dict(task=t, keys=keys, view=vkey, n=n, opt=opt, rows=[], strides=set(),
+                          run=t.method.family.pipeline(t.method.pipeline).run))
     pf = PairFile(test_file)
-    total = len(ds) if max_pairs is None else min(len(ds), int(max_pairs))
-    rows: list[dict[str, Any]] = []
-    stats: dict[str, float] = {}
-    strides: set[int] = set()
+    first = next(iter(views.values())).ds if views else None
+    n_all = len(first) if first is not None else 0
+    total = n_all if max_pairs is None else min(n_all, int(max_pairs))
+    stats: dict[tuple, dict[str, float]] = {}  # (network key, view) -> its model statistics
     try:
-        for i in tqdm(range(total), desc=method.name, disable=not progress, leave=False):
-            item = ds[i]
-            pid = item["pair_id"]
-            batch = {k: v[None].to(dev) for k, v in item.items() if torch.is_tensor(v)}
-            gseed = pair_seed(seed, pid, "nodes") % (2**63)
-            if i == 0:  # also the warm-up pass before any timing
-                stats = model_stats(model, batch, dev, gseed)
-                if score_model is not None:
-                    extra = model_stats(score_model, batch, dev, gseed)
-                    stats = {k: stats[k] + extra[k] for k in stats}
-            _sync(dev)
-            t0 = time.perf_counter()
-            with torch.no_grad():
-                out = model(batch, generator=torch.Generator().manual_seed(gseed))
-                if score_model is not None:
-                    s_out = score_model(batch, generator=torch.Generator().manual_seed(gseed))
-                    out["img_score"], out["pc_score"] = s_out["img_score"], s_out["pc_score"]
-            _sync(dev)
-            t_net = time.perf_counter() - t0
-            H, W = model.image_hw
-            image = (item["image"].permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
-            ctx: dict[str, Any] = {"pair_id": pid, "image": image,
-                                   "K": item["K"].double().numpy(),
-                                   "points": item["points"].double().numpy(),
-                                   "oracle": _oracle(batch, (H, W))}
-            row = run(_numpy_out(out), ctx, opt, rng_for(seed, pid, f"predict/{method.name}"))
-            if "grid_stride" in row:
-                strides.add(int(row.pop("grid_stride")))
-            raw_points = pf[i]["points"]
-            stored = raw_points.astype(np.float64)
-            keep = subsample_index(raw_points, len(ctx["points"]), seed, pid)
-            if not np.allclose(stored[keep], ctx["points"], atol=1e-4):
-                raise Corri2pError(f"{test_file}: test points of {pid} do not match the "
-                                   "subsample (the PairDataset subsampling changed)")
-            row["pc_overlap"] = _propagate(row["pc_overlap"], keep, stored)
-            if "corr_point_index" in row:
-                row["corr_point_index"] = keep[row["corr_point_index"]].astype(np.int32)
-                row["corr_uv"] = np.asarray(row["corr_uv"], np.float32).reshape(-1)
-            rows.append({"pair_id": pid, "time_net_s": t_net, **row})
+        for i in tqdm(range(total), desc=",".join(p["task"].method.name for p in plans),
+                      disable=not progress, leave=False):
+            outs: dict[tuple, tuple[dict, float]] = {}  # this pair's forward passes
+
+            for plan in plans:
+                v = views[plan["view"]]
+                if v.i != i:
+                    v.i, v.item, v.nearest = i, v.ds[i], False
+                    v.batch = {k: x[None].to(dev) for k, x in v.item.items() if torch.is_tensor(x)}
+                    raw_points = pf[i]["points"]
+                    v.stored = raw_points.astype(np.float64)
+                    v.keep = subsample_index(raw_points, len(v.item["points"]), seed,
+                                             v.item["pair_id"])
+                    if not np.allclose(v.stored[v.keep], v.item["points"].double().numpy(),
+                                       atol=1e-4):
+                        raise Corri2pError(f"{test_file}: test points of {v.item['pair_id']} "
+                                           "do not match the subsample (the PairDataset "
+                                           "subsampling changed)")
+                item, batch = v.item, v.batch
+                pid = item["pair_id"]
+                out, t_net = _forward(outs, stats, nets, plan["keys"]["network"],
+                                      plan["view"], batch, pair_seed(seed, pid, "nodes"), dev)
+                out = _numpy_out(out)
+                if "score_network" in plan["keys"]:
+                    s_out, t_score = _forward(outs, stats, nets, plan["keys"]["score_network"],
+                                              plan["view"], batch,
+                                              pair_seed(seed, pid, "nodes"), dev)
+                    s_np = _numpy_out(s_out)
+                    out["img_score"], out["pc_score"] = s_np["img_score"], s_np["pc_score"]
+                    t_net += t_score
+                H, W = nets[plan["keys"]["network"]][0].image_hw
+                image = (item["image"].permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
+                ctx: dict[str, Any] = {"pair_id": pid, "image": image,
+                                       "K": item["K"].double().numpy(),
+                                       "points": item["points"].double().numpy(),
+                                       "oracle": _oracle(batch, (H, W))}
+                name = plan["task"].method.name
+                row = plan["run"](out, ctx, plan["opt"], rng_for(seed, pid, f"predict/{name}"))
+                if "grid_stride" in row:
+                    plan["strides"].add(int(row.pop("grid_stride")))
+                if v.nearest is False:
+                    v.nearest = _nearest_seen(v.keep, v.stored)
+                row["pc_overlap"] = _propagate(row["pc_overlap"], v.nearest)
+                if "corr_point_index" in row:
+                    row["corr_point_index"] = v.keep[row["corr_point_index"]].astype(np.int32)
+                    row["corr_uv"] = np.asarray(row["corr_uv"], np.float32).reshape(-1)
+                plan["rows"].append({"pair_id": pid, "time_net_s": t_net, **row})
     finally:
         pf.close()
-    if len(strides) > 1:
+    return [_write(plan, nets, views, stats, test_file, dev) for plan in plans]
+
+
+def _forward(outs: dict, stats: dict, nets: dict, nkey: tuple, vkey: tuple, batch: dict,
+             gseed: int, dev: torch.device) -> tuple[dict, float]:
+    """The outputs of network ``nkey`` on this pair's ``batch`` (view ``vkey``) and the
+    seconds they took: computed on the first call for this pair, then the same outputs (and
+    ``stats[nkey, vkey]``, its model statistics, on its first pair ever, also the warm-up pass
+    before any timing)."""
+    if (nkey, vkey) not in outs:
+        model = nets[nkey][0]
+        gseed %= 2**63
+        if (nkey, vkey) not in stats:
+            stats[nkey, vkey] = model_stats(model, batch, dev, gseed)
+        _sync(dev)
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            out = model(batch, generator=torch.Generator().manual_seed(gseed))
+        _sync(dev)
+        outs[nkey, vkey] = (out, time.perf_counter() - t0)
+    return outs[nkey, vkey]
+
+
+def _write(plan: dict, nets: dict, views: dict, stats: dict, test_file: str | Path,
+           dev: torch.device) -> Path:
+    """Write one method's predictions of :func:`predict_group` (atomically, with its
+    checksum)."""
+    t: PredictTask = plan["task"]
+    method = t.method
+    if len(plan["strides"]) > 1:
         raise Corri2pError(f"method {method.name}: its pipeline gave grid strides "
-                           f"{sorted(strides)}; one file has one grid")
+                           f"{sorted(plan['strides'])}; one file has one grid")
+    st: dict[str, float] = {}
+    for key in plan["keys"].values():  # the method's networks' statistics, summed
+        for k, x in stats.get((key, plan["view"]), {}).items():
+            st[k] = st.get(k, 0) + x
+    paths = _runs_by_role(method, t.runs)
     attrs = {"method": method.name, "label": method.label, "family": method.family.name,
              "network": ",".join(method.network_name(r) for r in paths),
              "pipeline": method.pipeline, "protocol": method.protocol,
-             "options": json.dumps(opt, sort_keys=True),
-             "num_points": int(n or ds.num_points), "device": _device_name(dev),
+             "options": json.dumps(plan["opt"], sort_keys=True),
+             "num_points": int(plan["n"] or views[plan["view"]].ds.num_points),
+             "device": _device_name(dev),
              "test_file": str(test_file), "test_set": test_set_fingerprint(test_file),
-             "runs": json.dumps({r: str(p) for r, p in paths.items()}), **stats}
-    if strides:
-        attrs["grid_stride"] = strides.pop()
-    out_path = Path(out_path)
+             "runs": json.dumps({r: str(p) for r, p in paths.items()}), **st}
+    if plan["strides"]:
+        attrs["grid_stride"] = next(iter(plan["strides"]))
+    out_path = Path(t.out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     tmp = out_path.with_name(out_path.name + ".partial")
-    write_predictions(tmp, rows, attrs)
+    write_predictions(tmp, plan["rows"], attrs)
     record_checksum(tmp, for_path=out_path)  # before the rename: a kill never leaves a stale one
     tmp.replace(out_path)
     return out_path
