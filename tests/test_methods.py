@@ -379,8 +379,10 @@ def _same_predictions(a, b):
     for key in set(a.extra) - {"time_net_s", "time_solver_s"}:
         for x, y in zip(a.extra[key], b.extra[key]):
             np.testing.assert_array_equal(x, y, err_msg=key)
-    for key in ("num_params", "size_mb", "gflops", "peak_memory_mb", "num_points", "options"):
+    for key in ("num_params", "size_mb", "gflops", "peak_memory_mb", "num_points", "options",
+                "method", "network", "family", "runs", "pipeline", "protocol", "test_set"):
         assert a.attrs[key] == b.attrs[key], key
+    assert a.attrs.get("grid_stride") == b.attrs.get("grid_stride")
 
 
 def test_methods_sharing_networks_predict_as_they_do_alone(data, runs, tmp_path, monkeypatch):

@@ -55,3 +55,6 @@ def test_a_job_larger_than_a_process_share_is_split_balanced():
     # a method without a time counts as the mean of the known ones
     assert share_groups(nets, {"fast": 1.0, "slow1": 1.0, "other": 100.0}, jobs=2) == [
         ["fast", "slow1", "slow2"], ["other"]]
+    # methods recorded at 0 s: the 6 s job is split (3 parts asked), and no part is empty
+    assert share_groups({"a": ("n",), "b": ("n",), "c": ("n",)}, {"a": 6.0, "b": 0.0, "c": 0.0},
+                        jobs=3) == [["a"], ["b", "c"]]

@@ -143,13 +143,17 @@ def test_scene_content_and_texture(synth_kitti_root, synth_kitti_ids):
     assert inten.std() > 0.05  # reflectivity differs by class and texture
 
 
-def test_same_seed_same_bytes_and_other_seed_differs(synth_kitti_root, tmp_path):
+def test_same_seed_same_bytes_and_other_seed_differs(synth_kitti_root, synth_kitti_ids,
+                                                     tmp_path):
     # written in parts by 2 processes (one frame each), byte-identical to the fixture's
-    # sequence written whole in one process
+    # sequence written whole in one process, object ids included
     again = generate_kitti(tmp_path / "a", sequences=["00"], frames=3, seed=0, size="tiny",
-                           workers=2)
+                           workers=2, ids_out=tmp_path / "ids", part_frames=1)
     assert _files(again, "00") == _files(synth_kitti_root, "00")
     assert len((again / "poses" / "00.txt").read_text().splitlines()) == 3
+    ids = {p.relative_to(tmp_path / "ids"): p.read_bytes()
+           for p in sorted((tmp_path / "ids").rglob("*")) if p.is_file()}
+    assert ids and ids == {p: (synth_kitti_ids / p).read_bytes() for p in ids}
     other = generate_kitti(tmp_path / "b", sequences=["00"], frames=1, seed=1, size="tiny")
     a = (other / "sequences/00/velodyne/000000.bin").read_bytes()
     assert a != (synth_kitti_root / "sequences/00/velodyne/000000.bin").read_bytes()
@@ -163,16 +167,22 @@ def test_parallel_parts_cover_every_frame_once_largest_first():
     for seq, n in counts.items():
         covered = sorted(k for s, fr in parts if s == seq for k in fr)
         assert covered == list(range(n)), seq
-    assert kitti_parts({"00": 3}, workers=1) == [("00", range(0, 1)), ("00", range(1, 2)),
-                                                 ("00", range(2, 3))]
-    assert kitti_parts({"00": 5}, workers=1, per_worker=1) == [("00", range(0, 5))]
+    assert kitti_parts({"00": 3}, workers=1, part_frames=1) == [
+        ("00", range(0, 1)), ("00", range(1, 2)), ("00", range(2, 3))]
+    # many workers: parts near min_frames (8) frames, not a scene rebuild every 4 frames
+    assert {len(fr) for _, fr in kitti_parts(counts, workers=16)} == {7, 8}
+    assert kitti_parts({"00": 5}, workers=2) == [("00", range(0, 5))]
 
 
-def test_refuses_to_overwrite(synth_kitti_root):
+def test_refuses_to_overwrite_and_empty_sequences(synth_kitti_root, tmp_path):
     from corri2p.errors import Corri2pError
 
     with pytest.raises(Corri2pError, match="exists"):
         generate_kitti(synth_kitti_root, sequences=["00"], frames=1)
+    for workers in (1, 2):
+        with pytest.raises(Corri2pError, match="sequence 00: 0 frames"):
+            generate_kitti(tmp_path / f"w{workers}", sequences=["00"], frames=0,
+                           workers=workers)
 
 
 def test_cli_writes_a_sequence(tmp_path):

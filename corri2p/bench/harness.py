@@ -649,7 +649,7 @@ def share_groups(networks: dict[str, tuple[str, ...]], seconds: dict[str, float]
             i = load.index(min(load))
             parts[i].append(n)
             load[i] += cost[n]
-        out += [sorted(p, key=names.index) for p in parts]
+        out += [sorted(p, key=names.index) for p in parts if p]  # 0 s methods leave gaps
     return sorted(out, key=lambda p: names.index(p[0]))
 
 

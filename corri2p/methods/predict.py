@@ -268,7 +268,8 @@ def predict_group(tasks: list[PredictTask], test_file: str | Path, device: str =
     once per pair, and each method's pipeline gets its own copy of the outputs. Every draw is
     seeded by (seed, pair, method) or (seed, pair), so each file is the one :func:`predict`
     writes for its method alone (timings aside; a method's ``time_net_s`` is the forward time
-    of its networks). Returns the predictions files, in the order of ``tasks``."""
+    of its networks). Returns the predictions files, in the order of ``tasks``; a method
+    that fails fails them all (its error names the method and pair), and none is written."""
     from ..data.pairs import PairFile
 
     dev = torch.device(device)
@@ -335,7 +336,14 @@ def predict_group(tasks: list[PredictTask], test_file: str | Path, device: str =
                                        "points": item["points"].double().numpy(),
                                        "oracle": _oracle(batch, (H, W))}
                 name = plan["task"].method.name
-                row = plan["run"](out, ctx, plan["opt"], rng_for(seed, pid, f"predict/{name}"))
+                try:
+                    row = plan["run"](out, ctx, plan["opt"], rng_for(seed, pid,
+                                                                     f"predict/{name}"))
+                except Corri2pError as e:  # one line that names the method of the group
+                    raise Corri2pError(f"method {name}, pair {pid}: {e}") from e
+                except Exception as e:  # a bug: its traceback, with the method and pair
+                    e.add_note(f"while predicting pair {pid} with method {name}")
+                    raise
                 if "grid_stride" in row:
                     plan["strides"].add(int(row.pop("grid_stride")))
                 if v.nearest is False:

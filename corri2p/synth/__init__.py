@@ -63,17 +63,19 @@ def _kitti_job(args) -> list[str]:
     from .kitti_writer import write_sequence
 
     root, seq, n, seed, az, ids_root, frames = args
-    return write_sequence(root, seq, n, seed, hdl64(az), ids_root=ids_root, frames=frames)
+    return write_sequence(root, seq, n, seed, hdl64(az), ids_root=ids_root, frames=frames,
+                          write_poses=False)
 
 
-def kitti_parts(counts: dict[str, int], workers: int, per_worker: int = 4
-                ) -> list[tuple[str, range]]:
+def kitti_parts(counts: dict[str, int], workers: int, per_worker: int = 4, min_frames: int = 8,
+                part_frames: int | None = None) -> list[tuple[str, range]]:
     """The (sequence, frames) jobs of a parallel KITTI generation, largest first: each
-    sequence in near-equal parts of at most ``ceil(total / (per_worker * workers))`` frames,
-    so that no long sequence runs alone at the end (each part rebuilds its sequence's scene,
-    about a second)."""
+    sequence in near-equal parts of at most ``part_frames`` frames (default
+    ``ceil(total / (per_worker * workers))``, at least ``min_frames``), so that no long
+    sequence runs alone at the end, and few enough that the parts' scene rebuilds (about a
+    second each) stay cheap."""
     total = sum(counts.values())
-    cap = max(1, -(-total // (per_worker * max(1, workers))))
+    cap = part_frames or max(min_frames, -(-total // (per_worker * max(1, workers))))
     parts = []
     for seq, n in counts.items():
         k = max(1, -(-n // cap))
@@ -82,10 +84,39 @@ def kitti_parts(counts: dict[str, int], workers: int, per_worker: int = 4
     return sorted(parts, key=lambda p: -len(p[1]))  # stable: same-size parts keep their order
 
 
+def _kitti_parallel(out: Path, counts: dict[str, int], seed: int, az: float,
+                    ids_root: Path | None, workers: int, part_frames: int | None,
+                    bar: tqdm) -> None:
+    """Write the sequences in parts (:func:`kitti_parts`) with ``workers`` processes; each
+    sequence's ``poses/XX.txt`` is written as soon as its last part is (a failure cancels
+    the parts not started and keeps the sequences done)."""
+    parts = kitti_parts(counts, workers, part_frames=part_frames)
+    left = {s: sum(1 for q, _ in parts if q == s) for s in counts}
+    poses: dict[str, dict[int, list[str]]] = {s: {} for s in counts}
+    (out / "poses").mkdir(parents=True, exist_ok=True)
+    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as ex:
+        futures = {ex.submit(_kitti_job, (out, s, counts[s], seed, az, ids_root, fr)): (s, fr)
+                   for s, fr in parts}
+        try:
+            for fut in as_completed(futures):
+                s, fr = futures[fut]
+                poses[s][fr.start] = fut.result()
+                bar.update(len(fr))
+                left[s] -= 1
+                if not left[s]:  # its parts' pose lines, in frame order
+                    lines = [ln for k in sorted(poses[s]) for ln in poses[s][k]]
+                    (out / "poses" / f"{s}.txt").write_text("".join(lines))
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+
+
 def generate_kitti(out: str | Path, sequences: tuple[str, ...] | list[str] | None = None,
                    frames: int | None = None, seed: int = 0, size: str = "bench",
                    az_step_deg: float | None = None, workers: int = 1,
-                   ids_out: str | Path | None = None, overwrite: bool = False) -> Path:
+                   ids_out: str | Path | None = None, overwrite: bool = False,
+                   part_frames: int | None = None) -> Path:
     """Write a synthetic KITTI-odometry dataset under ``out`` and return ``out``.
 
     Args:
@@ -97,11 +128,16 @@ def generate_kitti(out: str | Path, sequences: tuple[str, ...] | list[str] | Non
         workers: processes, each writing parts of sequences (:func:`kitti_parts`; the files
             do not depend on it).
         ids_out: optional folder for per-pixel and per-point object ids (tests).
+        part_frames: frames a part of a parallel run (default: :func:`kitti_parts`'s).
     """
     sz = SIZES[size]
     out = Path(out)
-    seqs = list(sequences) if sequences else list(sz.kitti_frames)
+    seqs = list(dict.fromkeys(sequences)) if sequences else list(sz.kitti_frames)
     counts = {s: frames if frames is not None else sz.kitti_frames.get(s, 50) for s in seqs}
+    short = [s for s, n in counts.items() if n < 1]
+    if short:
+        raise Corri2pError(f"sequence {short[0]}: {counts[short[0]]} frames; a sequence needs "
+                           "at least one")
     az = sz.kitti_az_step if az_step_deg is None else az_step_deg
     _prepare_out([out / "sequences" / s for s in seqs] + [out / "poses" / f"{s}.txt"
                                                            for s in seqs], overwrite)
@@ -116,19 +152,7 @@ def generate_kitti(out: str | Path, sequences: tuple[str, ...] | list[str] | Non
                 write_sequence(out, s, counts[s], seed, hdl64(az), ids_root=ids_root,
                                progress=bar)
         else:
-            parts = kitti_parts(counts, workers)
-            poses: dict[tuple[str, int], list[str]] = {}
-            with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as ex:
-                futures = {ex.submit(_kitti_job, (out, s, counts[s], seed, az, ids_root, fr)):
-                           (s, fr) for s, fr in parts}
-                for fut in as_completed(futures):
-                    s, fr = futures[fut]
-                    poses[s, fr.start] = fut.result()
-                    bar.update(len(fr))
-            (out / "poses").mkdir(parents=True, exist_ok=True)
-            for s in seqs:  # each sequence's pose lines, its parts in frame order
-                lines = [ln for (q, _), part in sorted(poses.items()) if q == s for ln in part]
-                (out / "poses" / f"{s}.txt").write_text("".join(lines))
+            _kitti_parallel(out, counts, seed, az, ids_root, workers, part_frames, bar)
     return out
 
 

@@ -145,15 +145,16 @@ def setup_sequence(seq: str, n_frames: int, seed: int) -> SequenceSetup:
 
 
 def write_sequence(root: Path, seq: str, n_frames: int, seed: int, lidar: LidarModel,
-                   ids_root: Path | None = None, progress=None, frames: range | None = None
-                   ) -> list[str]:
+                   ids_root: Path | None = None, progress=None, frames: range | None = None,
+                   write_poses: bool = True) -> list[str]:
     """Generate and write sequence ``seq`` (``n_frames`` frames) under ``root``; return the
     frames' lines of ``poses/XX.txt``.
 
     ``frames``: write only these frames (default: all); every frame is drawn from its own seed
     and the sequence's setup, so a sequence written in parts is byte-identical to one written
     whole. The part with frame 0 also writes ``calib.txt`` and ``times.txt``; ``poses/XX.txt``
-    is written only by a whole sequence (the caller of the parts joins their lines).
+    is written only by a whole sequence and with ``write_poses`` (the caller of the parts joins
+    their lines).
 
     ``ids_root`` (optional, test use): also write per-pixel object ids
     ``ids_root/sequences/XX/image_{2,3}/%06d.png`` (uint16) and per-point object ids
@@ -201,7 +202,7 @@ def write_sequence(root: Path, seq: str, n_frames: int, seed: int, lidar: LidarM
                     pts["obj"].astype(np.uint16))
         if progress is not None:
             progress.update(1)
-    if whole:
+    if whole and write_poses:
         (root / "poses").mkdir(parents=True, exist_ok=True)
         (root / "poses" / f"{seq}.txt").write_text("".join(poses))
     return poses
