@@ -108,7 +108,7 @@ bench-long: install
 
 # DeepI2P (2D, 3D) under the official protocol with the faithful reference inverse projection
 # beside the fast solver, on the first 40 synthetic KITTI test pairs (the reference solver takes
-# 14 s a pair on average, up to 53 s); reuses `make bench`'s networks: leaderboards/synth-kitti-reference/.
+# 5 s a pair in 2D, 35 s in 3D on average, up to 160 s); reuses `make bench`'s networks: leaderboards/synth-kitti-reference/.
 bench-reference: install
 	$(PY) benchmark/run.py --preset reference
 

@@ -134,6 +134,8 @@ def test_spec_layers_and_bad_spec(tmp_path):
                           ("deepi2p", "corrected"), ("deepi2p", "official"),
                           ("corri2p_desc", "corrected")):  # Tables I and II: >= 4000 steps
         assert zoo_layer(spec, "synth-kitti", "cpu", net, protocol)["epochs"] * 25 >= 4000
+        if net != "corri2p_desc":  # synthetic nuScenes' Table I networks, too
+            assert zoo_layer(spec, "synth-nuscenes", "cpu", net, protocol)["epochs"] * 25 >= 4000
     assert zoo_layer(spec, "synth-kitti", "cpu", "corri2p_noattn", "corrected") == {}
     (tmp_path / "zoo.yaml").write_text("datasets: [1, 2]\n")
     with pytest.raises(Corri2pError, match="zoo.yaml: expected a mapping"):
