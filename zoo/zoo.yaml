@@ -26,4 +26,9 @@ datasets:
   synth-nuscenes:
     bench: nuscenes
     profiles:
-      cpu: {}
+      cpu:
+        # Table I's nuScenes rows under both protocols, at synthetic KITTI's budget and schedule
+        corri2p@corrected: {epochs: 160, lr_step_epochs: 160, val: {every_epochs: 40}}
+        deepi2p@corrected: {epochs: 160, lr_step_epochs: 128, val: {every_epochs: 40}}
+        corri2p@official: {epochs: 160, lr_step_epochs: 160, val: {every_epochs: 40}}
+        deepi2p@official: {epochs: 160, lr_step_epochs: 128, val: {every_epochs: 40}}
