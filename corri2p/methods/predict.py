@@ -187,11 +187,12 @@ def _oracle(batch: dict, image_hw: tuple[int, int]) -> Callable[[int], tuple]:
     return oracle
 
 
-def _numpy_out(out: dict, b: int = 0) -> dict[str, np.ndarray]:
-    """Item ``b`` of the tensor outputs as numpy copies (pipelines sharing a forward pass
-    cannot change each other's outputs)."""
+def _numpy_out(out: dict, b: int = 0, keys: tuple[str, ...] | None = None
+               ) -> dict[str, np.ndarray]:
+    """Item ``b`` of the tensor outputs (or of those named ``keys``) as numpy copies
+    (pipelines sharing a forward pass cannot change each other's outputs)."""
     return {k: np.array(v[b].float().cpu().numpy()) for k, v in out.items()
-            if torch.is_tensor(v)}
+            if torch.is_tensor(v) and (keys is None or k in keys)}
 
 
 def _nearest_seen(keep: np.ndarray, stored_points: np.ndarray) -> np.ndarray | None:
@@ -257,7 +258,7 @@ class _View:
     batch: dict | None = None
     keep: np.ndarray | None = None
     stored: np.ndarray | None = None
-    nearest: np.ndarray | None | bool = False  # False: not computed for this pair yet
+    nearest: np.ndarray | None = None  # _nearest_seen of the current pair
 
 
 def predict_group(tasks: list[PredictTask], test_file: str | Path, device: str = "cpu",
@@ -291,8 +292,8 @@ def predict_group(tasks: list[PredictTask], test_file: str | Path, device: str =
             views[vkey] = _View(PairDataset(test_file, train=False, crop_hw=model.image_hw,
                                             num_points=n or None, seed=seed))
         opt = dict(t.options) if t.options is not None else t.method.options()
-        plans.append(dict(task=t, keys=keys, view=vkey, n=n, opt=opt, rows=[], strides=set(),
-                          run=t.method.family.pipeline(t.method.pipeline).run))
+        plans.append(dict(task=t, paths=paths, keys=keys, view=vkey, n=n, opt=opt, rows=[],
+                          strides=set(), run=t.method.family.pipeline(t.method.pipeline).run))
     pf = PairFile(test_file)
     first = next(iter(views.values())).ds if views else None
     n_all = len(first) if first is not None else 0
@@ -306,7 +307,7 @@ def predict_group(tasks: list[PredictTask], test_file: str | Path, device: str =
             for plan in plans:
                 v = views[plan["view"]]
                 if v.i != i:
-                    v.i, v.item, v.nearest = i, v.ds[i], False
+                    v.i, v.item = i, v.ds[i]
                     v.batch = {k: x[None].to(dev) for k, x in v.item.items() if torch.is_tensor(x)}
                     raw_points = pf[i]["points"]
                     v.stored = raw_points.astype(np.float64)
@@ -317,17 +318,17 @@ def predict_group(tasks: list[PredictTask], test_file: str | Path, device: str =
                         raise Corri2pError(f"{test_file}: test points of {v.item['pair_id']} "
                                            "do not match the subsample (the PairDataset "
                                            "subsampling changed)")
+                    v.nearest = _nearest_seen(v.keep, v.stored)
                 item, batch = v.item, v.batch
                 pid = item["pair_id"]
+                gseed = pair_seed(seed, pid, "nodes")
                 out, t_net = _forward(outs, stats, nets, plan["keys"]["network"],
-                                      plan["view"], batch, pair_seed(seed, pid, "nodes"), dev)
+                                      plan["view"], batch, gseed, dev)
                 out = _numpy_out(out)
                 if "score_network" in plan["keys"]:
                     s_out, t_score = _forward(outs, stats, nets, plan["keys"]["score_network"],
-                                              plan["view"], batch,
-                                              pair_seed(seed, pid, "nodes"), dev)
-                    s_np = _numpy_out(s_out)
-                    out["img_score"], out["pc_score"] = s_np["img_score"], s_np["pc_score"]
+                                              plan["view"], batch, gseed, dev)
+                    out.update(_numpy_out(s_out, keys=("img_score", "pc_score")))
                     t_net += t_score
                 H, W = nets[plan["keys"]["network"]][0].image_hw
                 image = (item["image"].permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
@@ -346,8 +347,6 @@ def predict_group(tasks: list[PredictTask], test_file: str | Path, device: str =
                     raise
                 if "grid_stride" in row:
                     plan["strides"].add(int(row.pop("grid_stride")))
-                if v.nearest is False:
-                    v.nearest = _nearest_seen(v.keep, v.stored)
                 row["pc_overlap"] = _propagate(row["pc_overlap"], v.nearest)
                 if "corr_point_index" in row:
                     row["corr_point_index"] = v.keep[row["corr_point_index"]].astype(np.int32)
@@ -355,7 +354,8 @@ def predict_group(tasks: list[PredictTask], test_file: str | Path, device: str =
                 plan["rows"].append({"pair_id": pid, "time_net_s": t_net, **row})
     finally:
         pf.close()
-    return [_write(plan, nets, views, stats, test_file, dev) for plan in plans]
+    test_set = test_set_fingerprint(test_file)
+    return [_write(plan, views, stats, test_file, test_set, dev) for plan in plans]
 
 
 def _forward(outs: dict, stats: dict, nets: dict, nkey: tuple, vkey: tuple, batch: dict,
@@ -378,7 +378,7 @@ def _forward(outs: dict, stats: dict, nets: dict, nkey: tuple, vkey: tuple, batc
     return outs[nkey, vkey]
 
 
-def _write(plan: dict, nets: dict, views: dict, stats: dict, test_file: str | Path,
+def _write(plan: dict, views: dict, stats: dict, test_file: str | Path, test_set: str,
            dev: torch.device) -> Path:
     """Write one method's predictions of :func:`predict_group` (atomically, with its
     checksum)."""
@@ -391,14 +391,14 @@ def _write(plan: dict, nets: dict, views: dict, stats: dict, test_file: str | Pa
     for key in plan["keys"].values():  # the method's networks' statistics, summed
         for k, x in stats.get((key, plan["view"]), {}).items():
             st[k] = st.get(k, 0) + x
-    paths = _runs_by_role(method, t.runs)
+    paths = plan["paths"]
     attrs = {"method": method.name, "label": method.label, "family": method.family.name,
              "network": ",".join(method.network_name(r) for r in paths),
              "pipeline": method.pipeline, "protocol": method.protocol,
              "options": json.dumps(plan["opt"], sort_keys=True),
              "num_points": int(plan["n"] or views[plan["view"]].ds.num_points),
              "device": _device_name(dev),
-             "test_file": str(test_file), "test_set": test_set_fingerprint(test_file),
+             "test_file": str(test_file), "test_set": test_set,
              "runs": json.dumps({r: str(p) for r, p in paths.items()}), **st}
     if plan["strides"]:
         attrs["grid_stride"] = next(iter(plan["strides"]))

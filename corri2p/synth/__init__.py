@@ -63,8 +63,7 @@ def _kitti_job(args) -> list[str]:
     from .kitti_writer import write_sequence
 
     root, seq, n, seed, az, ids_root, frames = args
-    return write_sequence(root, seq, n, seed, hdl64(az), ids_root=ids_root, frames=frames,
-                          write_poses=False)
+    return write_sequence(root, seq, n, seed, hdl64(az), ids_root=ids_root, frames=frames)
 
 
 def kitti_parts(counts: dict[str, int], workers: int, per_worker: int = 4, min_frames: int = 8,

@@ -145,16 +145,15 @@ def setup_sequence(seq: str, n_frames: int, seed: int) -> SequenceSetup:
 
 
 def write_sequence(root: Path, seq: str, n_frames: int, seed: int, lidar: LidarModel,
-                   ids_root: Path | None = None, progress=None, frames: range | None = None,
-                   write_poses: bool = True) -> list[str]:
+                   ids_root: Path | None = None, progress=None, frames: range | None = None
+                   ) -> list[str]:
     """Generate and write sequence ``seq`` (``n_frames`` frames) under ``root``; return the
     frames' lines of ``poses/XX.txt``.
 
     ``frames``: write only these frames (default: all); every frame is drawn from its own seed
     and the sequence's setup, so a sequence written in parts is byte-identical to one written
     whole. The part with frame 0 also writes ``calib.txt`` and ``times.txt``; ``poses/XX.txt``
-    is written only by a whole sequence and with ``write_poses`` (the caller of the parts joins
-    their lines).
+    is written only without ``frames`` (the caller of the parts joins their lines).
 
     ``ids_root`` (optional, test use): also write per-pixel object ids
     ``ids_root/sequences/XX/image_{2,3}/%06d.png`` (uint16) and per-point object ids
@@ -168,8 +167,8 @@ def write_sequence(root: Path, seq: str, n_frames: int, seed: int, lidar: LidarM
     seq_dir = root / "sequences" / seq
     for sub in ("image_2", "image_3", "velodyne"):
         (seq_dir / sub).mkdir(parents=True, exist_ok=True)
-    frames = range(n_frames) if frames is None else frames
-    whole = frames == range(n_frames)  # ranges compare as sequences
+    whole = frames is None
+    frames = range(n_frames) if whole else frames
     if frames and not (0 <= frames[0] and frames[-1] < n_frames):
         raise ValueError(f"frames {frames} outside the {n_frames} frames of sequence {seq}")
     if frames and frames[0] == 0:
@@ -202,7 +201,7 @@ def write_sequence(root: Path, seq: str, n_frames: int, seed: int, lidar: LidarM
                     pts["obj"].astype(np.uint16))
         if progress is not None:
             progress.update(1)
-    if whole and write_poses:
+    if whole:
         (root / "poses").mkdir(parents=True, exist_ok=True)
         (root / "poses" / f"{seq}.txt").write_text("".join(poses))
     return poses
