@@ -6,6 +6,7 @@
     python benchmark/perf.py model     [options]   # network size, FLOPs, inference, training
     python benchmark/perf.py curve     [options]   # CorrI2P registration vs training steps
     python benchmark/perf.py protocol  [options]   # cell corners (official) vs centres: pose bias
+    python benchmark/perf.py resources [options]   # a training step's memory and time, data sizes
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from corri2p.errors import cli_errors  # noqa: E402
 
 # command -> the library module (corri2p/bench/perf_<command>.py) whose main() it runs
 COMMANDS = {name: f"corri2p.bench.perf_{name}"
-            for name in ("prep", "solvers", "model", "curve", "protocol")}
+            for name in ("prep", "solvers", "model", "curve", "protocol", "resources")}
 
 
 @cli_errors

@@ -11,9 +11,15 @@ Every option is a key of the bench config (corri2p.bench.harness.BenchConf): the
 short forms of `methods=...`, `dataset=...`; any key can be given as key=value, e.g.
 `jobs=1`, `max_test_pairs=8`, `net.corri2p.epochs=80` (a network's training config),
 `method.corri2p.solver=pnp_default` (a method's pipeline options). Presets live in
-corri2p/configs/bench/ (default, nuscenes, long-2000, long-4000). A mistyped key fails before
-any work, naming the valid ones. Groups: table1, table2, table3, table4, table5, fig7,
-ablations, all.
+corri2p/configs/bench/ (default, nuscenes, long-2000, long-4000). A mistyped key or a value
+out of range fails before any work, naming the key. Groups: table1, table2, table3, table4,
+table5, fig7, ablations, all.
+
+A run adds its rows to the leaderboard folder (default leaderboards/<dataset>) and keeps every
+other row there: `replace=true` removes the rows of methods it does not run, and
+`benchmark/leaderboard.py remove DIR NAME` removes one. A row whose results did not change
+keeps its recorded timings (`timings=update` records this run's), so a rerun that moves no
+result rewrites no file.
 """
 
 from __future__ import annotations
@@ -65,8 +71,11 @@ def main(argv: list[str] | None = None) -> Path | None:
     args = parser().parse_args(argv)
     if args.list_methods:
         from corri2p.methods import describe_methods, load_methods
+        from corri2p.report import zoo_display
 
-        print(describe_methods(load_methods(args.method_dir)))
+        labels = {k: v.get("label", k) for k, v in zoo_display().items()}
+        print(describe_methods(load_methods(args.method_dir, check_training=False),
+                               labels=labels))
         return None
     from corri2p.bench.harness import build_bench_conf
     from corri2p.report import run_and_report

@@ -1,7 +1,14 @@
-"""Train a method's network: ``python benchmark/train.py --method corri2p --data OUT
-[--profile cpu|paper] [--role network|score_network] [--method-dir DIR] [--resume] [--out DIR]
-[key=value ...]``; under ``torchrun --nproc_per_node N`` it trains with
-DistributedDataParallel. Prints the run folder."""
+"""Train a method's network.
+
+    python benchmark/train.py --method corri2p --data OUT [--profile cpu|paper]
+        [--role network|score_network] [--protocol corrected|official] [--method-dir DIR]
+        [--resume] [--out DIR] [key=value ...]
+
+The profile is `cpu` by default, as for benchmark/run.py (80x256 images, 4096 points, minutes
+on 2 cores); `--profile paper` is the paper's (160x512, 40960 points, batch 24, 25 epochs): a
+GPU's work, see "Resources" in README.md for its memory and time. Under `torchrun
+--nproc_per_node N` it trains with DistributedDataParallel. Prints the run folder.
+"""
 
 from __future__ import annotations
 
@@ -15,11 +22,11 @@ from corri2p.errors import Corri2pError, cli_errors  # noqa: E402
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--method", default="corri2p", help="a method (see benchmark/run.py "
                                                        "--list-methods)")
     p.add_argument("--data", required=True, help="folder with train.h5 and test.h5")
-    p.add_argument("--profile", default="paper", help="paper | cpu")
+    p.add_argument("--profile", default="cpu", help="cpu (default) | paper")
     p.add_argument("--role", default="network", help="network | score_network")
     p.add_argument("--protocol", default=None,
                    help="corrected | official (default: the method's first protocol)")
@@ -37,9 +44,13 @@ def main(argv: list[str] | None = None) -> Path:
 
     args = parse_args(argv)
     methods = load_methods(args.method_dir)
+    if args.method in methods.broken:
+        raise Corri2pError(methods.broken[args.method])
     if args.method not in methods:
-        raise Corri2pError(f"--method: unknown method {args.method!r}; known: "
-                           f"{', '.join(methods)}")
+        from corri2p.errors import did_you_mean
+
+        raise Corri2pError(f"--method: unknown method {args.method!r}"
+                           f"{did_you_mean(args.method, methods)}; known: {', '.join(methods)}")
     method = methods[args.method]
     if args.protocol:
         method = method.under(args.protocol)
@@ -51,6 +62,17 @@ def main(argv: list[str] | None = None) -> Path:
     if args.resume:
         overrides.append("resume=true")
     conf = network_train_conf(method, args.profile, args.data, overrides, args.role)
+    test_file = Path(args.data) / conf.test_file
+    if not test_file.is_file():
+        raise Corri2pError(f"{test_file}: no test pair file (prepare the data with "
+                           "prep/kitti.py or prep/nuscenes.py)")
+    if not args.resume:  # the method's contract on one test pair, untrained, before training
+        from corri2p.methods.predict import check_contract
+
+        confs = {r: network_train_conf(method, args.profile, args.data, role=r)
+                 for r in method.networks()}
+        confs[args.role] = conf
+        check_contract(method, confs, test_file)
     run_dir = train(conf, method.family)
     print(run_dir)
     return run_dir

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +19,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from .errors import Corri2pError
 
-__all__ = ["build_conf", "conf_to_dict", "conf_hash", "save_conf"]
+__all__ = ["build_conf", "conf_to_dict", "conf_hash", "save_conf", "Range", "at_least",
+           "above", "between", "check_bounds"]
 
 
 def build_conf(
@@ -47,7 +50,10 @@ def build_conf(
         if overrides:
             conf = OmegaConf.merge(conf, OmegaConf.from_dotlist(overrides))
     except Exception as e:  # omegaconf raises several error types for bad keys and values
-        raise Corri2pError(f"bad configuration: {e}".splitlines()[0]) from e
+        key = getattr(e, "full_key", None)
+        msg = str(getattr(e, "msg", "") or e).splitlines()[0]
+        where = f"{key}: " if key and not msg.startswith(f"Key '{key}'") else ""
+        raise Corri2pError(f"bad configuration: {where}{msg}") from e
     OmegaConf.set_readonly(conf, True)
     return conf
 
@@ -70,3 +76,51 @@ def save_conf(conf: DictConfig | Mapping[str, Any], path: str | Path) -> Path:
     path = Path(path)
     OmegaConf.save(OmegaConf.create(conf_to_dict(conf)), path)
     return path
+
+
+@dataclass(frozen=True)
+class Range:
+    """The values a numeric config key may take: ``lo`` / ``hi`` (None: unbounded), ``lo``
+    excluded when ``open_lo``."""
+
+    lo: float | None = None
+    hi: float | None = None
+    open_lo: bool = False
+
+    def __str__(self) -> str:
+        if self.hi is None:
+            return f"{'>' if self.open_lo else '>='} {self.lo:g}"
+        if self.lo is None:
+            return f"<= {self.hi:g}"
+        return f"in {'(' if self.open_lo else '['}{self.lo:g}, {self.hi:g}]"
+
+    def holds(self, x: float) -> bool:
+        if not math.isfinite(x):
+            return False
+        if self.lo is not None and (x < self.lo or (self.open_lo and x == self.lo)):
+            return False
+        return self.hi is None or x <= self.hi
+
+
+def at_least(lo: float) -> Range:
+    return Range(lo)
+
+
+def above(lo: float) -> Range:
+    return Range(lo, open_lo=True)
+
+
+def between(lo: float, hi: float, open_lo: bool = False) -> Range:
+    return Range(lo, hi, open_lo)
+
+
+def check_bounds(conf: Any, bounds: Mapping[str, Range], where: str = "") -> None:
+    """Raise one line naming the first key of ``bounds`` (dotted, e.g. ``val.batch_size``)
+    whose value in ``conf`` lies outside its :class:`Range` (a missing key is not checked)."""
+    for key, rng in bounds.items():
+        value = OmegaConf.select(conf, key, default=None) if isinstance(conf, DictConfig) \
+            else conf.get(key)
+        if value is None or isinstance(value, bool):
+            continue
+        if not isinstance(value, (int, float)) or not rng.holds(float(value)):
+            raise Corri2pError(f"{where}{key}: {value!r} is out of range (must be {rng})")

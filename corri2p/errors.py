@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import functools
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import TypeVar
 
-__all__ = ["Corri2pError", "InputError", "cli_errors"]
+__all__ = ["Corri2pError", "InputError", "cli_errors", "did_you_mean"]
 
 
 class Corri2pError(Exception):
@@ -31,6 +31,18 @@ class InputError(Corri2pError):
         return (type(self), (self.path, self.problem))
 
 
+def did_you_mean(word: str, choices: Iterable[str]) -> str:
+    """`` (did you mean 'a' or 'b'?)`` for the ``choices`` close to ``word`` ("" for none).
+
+    >>> did_you_mean("tabel1", ["table1", "table2", "all"])
+    " (did you mean 'table1' or 'table2'?)"
+    """
+    import difflib
+
+    close = difflib.get_close_matches(word, list(choices), n=2, cutoff=0.6)
+    return f" (did you mean {' or '.join(repr(c) for c in close)}?)" if close else ""
+
+
 F = TypeVar("F", bound=Callable[..., object])
 
 
@@ -45,6 +57,9 @@ def cli_errors(main: F) -> F:
         except Corri2pError as e:
             print(f"error: {e}", file=sys.stderr)
             sys.exit(2)
+        except BrokenPipeError:  # the reader stopped early (``| head``): not an error
+            sys.stderr.close()
+            sys.exit(0)
         except KeyboardInterrupt:
             print("interrupted: partial work is kept; rerun the same command to resume",
                   file=sys.stderr)

@@ -11,8 +11,11 @@ __all__ = ["finish_figure"]
 
 
 def finish_figure(fig: Any, axes: Any, title: str, path: Path, legend: bool = False,
-                  ylim: tuple[float, float] | None = None, axis_off: bool = False) -> Path:
-    """Common end of every figure: grid / legend (or no axes), title, layout, PNG, close."""
+                  ylim: tuple[float, float] | None = None, axis_off: bool = False,
+                  fig_legend: list[tuple[Any, str]] | None = None) -> Path:
+    """Common end of every figure: grid / legend (or no axes), title, layout, PNG, close.
+    ``legend``: one in each axes; ``fig_legend``: (handle, label) pairs in one legend for the
+    whole figure, to the right of the axes (outside the data)."""
     import matplotlib.pyplot as plt
 
     for a in np.ravel(axes):
@@ -26,6 +29,10 @@ def finish_figure(fig: Any, axes: Any, title: str, path: Path, legend: bool = Fa
             a.legend()
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    if fig_legend:
+        handles, labels = zip(*fig_legend)
+        fig.legend(handles, labels, loc="center left", bbox_to_anchor=(1.0, 0.5),
+                   frameon=False)
+    fig.savefig(path, dpi=110, bbox_inches="tight" if fig_legend else None)
     plt.close(fig)
     return path

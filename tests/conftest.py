@@ -14,6 +14,9 @@ same files (outside the dataset roots, which stay in the exact real layout).
 from __future__ import annotations
 
 import pytest
+from runcli import REPO, TINY, doc_files, run_cli
+
+from corri2p.data import kitti
 
 
 @pytest.fixture(scope="session")
@@ -64,3 +67,35 @@ def test_file(tmp_path):
     from corri2p.data.pairs import write_pairs
 
     return write_pairs(tmp_path / "test.h5", [make_pair(i) for i in range(6)], ATTRS)
+
+
+# --- a method of one's own (docs/ADDING_A_METHOD.md) run through the harness on tiny data:
+# per test module (test_extend, test_first_hour), which change copies of its leaderboard
+
+
+@pytest.fixture(scope="module")
+def tiny_data(synth_kitti_root, tmp_path_factory):
+    out = tmp_path_factory.mktemp("extend-data") / "prep"
+    kitti.prepare(synth_kitti_root, out, preset="kitti-cpu", workers=0)
+    return out
+
+
+@pytest.fixture(scope="module")
+def with_my_method(tiny_data, tmp_path_factory):
+    """The doc's two files written as a contributor would, run with one zoo method."""
+    tmp = tmp_path_factory.mktemp("extend")
+    files = doc_files(REPO / "docs" / "ADDING_A_METHOD.md")
+    assert sorted(files) == ["mymethods/frustum_mlp.py", "mymethods/frustum_mlp_2d.yaml"]
+    for rel, text in files.items():
+        (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp / rel).write_text(text)
+    assert sorted(p.name for p in (tmp / "mymethods").iterdir()) == [
+        "frustum_mlp.py", "frustum_mlp_2d.yaml"]  # what the contributor wrote: two files
+    lb = tmp / "lb"
+    proc = run_cli("benchmark/run.py", "--method-dir", str(tmp / "mymethods"), "--methods",
+                "frustum_mlp_2d", "corri2p", "--data", str(tiny_data), "--outputs",
+                str(tmp / "outputs"), "--leaderboards", str(lb), "jobs=1",
+                "protocols=[corrected]",  # the outside method's only protocol (its default)
+                *[f"net.frustum_mlp.{o}" for o in TINY], *[f"net.corri2p.{o}" for o in TINY])
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return tmp, lb

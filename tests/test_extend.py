@@ -15,68 +15,7 @@ import h5py
 import numpy as np
 import pandas as pd
 import pytest
-
-from corri2p.data import kitti
-
-REPO = Path(__file__).resolve().parents[1]
-TINY = ["epochs=1", "max_steps_per_epoch=1", "batch_size=2", "val.every_epochs=1",
-        "val.max_pairs=2"]
-
-
-def doc_files(doc: Path) -> dict[str, str]:
-    """The fenced code blocks of a doc that name a file (```lang file=PATH), by path."""
-    text = doc.read_text()
-    return {m.group(1): m.group(2) for m in re.finditer(
-        r"^```\w+ file=(\S+)\n(.*?)^```", text, flags=re.S | re.M)}
-
-
-@pytest.fixture(scope="module")
-def tiny_data(synth_kitti_root, tmp_path_factory):
-    out = tmp_path_factory.mktemp("extend-data") / "prep"
-    kitti.prepare(synth_kitti_root, out, preset="kitti-cpu", workers=0)
-    return out
-
-
-def _run(script: str, *args: str) -> subprocess.CompletedProcess:
-    """``python benchmark/<script> args`` in this process (as its CLI: exit code, stdout and
-    stderr captured)."""
-    import contextlib
-    import importlib
-    import io
-
-    sys.path.insert(0, str(REPO / "benchmark"))
-    try:
-        module = importlib.import_module(Path(script).stem)
-    finally:
-        sys.path.pop(0)
-    out, err, code = io.StringIO(), io.StringIO(), 0
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            module.main(list(args))
-        except SystemExit as e:
-            code = int(e.code or 0)
-    return subprocess.CompletedProcess(script, code, out.getvalue(), err.getvalue())
-
-
-@pytest.fixture(scope="module")
-def with_my_method(tiny_data, tmp_path_factory):
-    """The doc's two files written as a contributor would, run with one zoo method."""
-    tmp = tmp_path_factory.mktemp("extend")
-    files = doc_files(REPO / "docs" / "ADDING_A_METHOD.md")
-    assert sorted(files) == ["mymethods/frustum_mlp.py", "mymethods/frustum_mlp_2d.yaml"]
-    for rel, text in files.items():
-        (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
-        (tmp / rel).write_text(text)
-    assert sorted(p.name for p in (tmp / "mymethods").iterdir()) == [
-        "frustum_mlp.py", "frustum_mlp_2d.yaml"]  # what the contributor wrote: two files
-    lb = tmp / "lb"
-    proc = _run("benchmark/run.py", "--method-dir", str(tmp / "mymethods"), "--methods",
-                "frustum_mlp_2d", "corri2p", "--data", str(tiny_data), "--outputs",
-                str(tmp / "outputs"), "--leaderboards", str(lb), "jobs=1",
-                "protocols=[corrected]",  # the outside method's only protocol (its default)
-                *[f"net.frustum_mlp.{o}" for o in TINY], *[f"net.corri2p.{o}" for o in TINY])
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return tmp, lb
+from runcli import REPO, TINY, doc_files, run_cli
 
 
 def test_own_method_reaches_table1(with_my_method):
@@ -94,7 +33,7 @@ def test_own_method_reaches_table1(with_my_method):
     log = next((tmp / "outputs").glob("*/cpu/networks/frustum_mlp-*/log.jsonl"))
     rec = json.loads(log.read_text().splitlines()[-1])
     assert rec["desc"] > 0 and "pc_f2" in rec  # NaN while the untrained net predicts none
-    listing = _run("benchmark/run.py", "--method-dir", str(tmp / "mymethods"),
+    listing = run_cli("benchmark/run.py", "--method-dir", str(tmp / "mymethods"),
                    "--list-methods")
     assert listing.returncode == 0 and "frustum_mlp_2d" in listing.stdout
     assert "frustum_mlp / frustum" in listing.stdout
@@ -107,13 +46,13 @@ def test_own_method_typo_fails_before_training(with_my_method, tiny_data):
     (bad / "frustum_mlp.py").write_text((tmp / "mymethods" / "frustum_mlp.py").read_text())
     (bad / "frustum_mlp_2d.yaml").write_text(
         "family: frustum_mlp\ngroups: [table1]\noptions: {treshold: 0.5}\n")
-    proc = _run("benchmark/run.py", "--method-dir", str(bad), "--methods", "frustum_mlp_2d",
+    proc = run_cli("benchmark/run.py", "--method-dir", str(bad), "--methods", "frustum_mlp_2d",
                 "--data", str(tiny_data), "--outputs", str(tmp / "bad-out"))
     assert proc.returncode == 2 and "treshold" in proc.stderr and "threshold" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
     (bad / "frustum_mlp_2d.yaml").write_text(
         "family: frustum_mlp\nnetwork: {train: {width: 32}}\n")
-    proc = _run("benchmark/run.py", "--method-dir", str(bad), "--methods", "frustum_mlp_2d",
+    proc = run_cli("benchmark/run.py", "--method-dir", str(bad), "--methods", "frustum_mlp_2d",
                 "--data", str(tiny_data), "--outputs", str(tmp / "bad-out"))
     assert proc.returncode == 2 and "Key 'width' not in 'TrainConf'" in proc.stderr
     assert not (tmp / "bad-out").exists()  # nothing trained
@@ -135,7 +74,7 @@ def test_submitted_predictions_join_the_leaderboard(with_my_method, tiny_data, t
     mine = _plain_h5py_predictions(tiny_data / "test.h5", tmp_path / "mine.h5")
     submit = ["benchmark/evaluate.py", "--predictions", str(mine), "--data", str(tiny_data),
               "--submit", str(lb)]
-    proc = _run(*submit, "--name", "Identity baseline")
+    proc = run_cli(*submit, "--name", "Identity baseline")
     assert proc.returncode == 0, proc.stderr
     t1 = pd.read_csv(lb / "table1_registration.csv")
     assert "Identity baseline [submitted]" in list(t1["method"])
@@ -153,10 +92,10 @@ def test_submitted_predictions_join_the_leaderboard(with_my_method, tiny_data, t
     assert not t5["method"].str.contains("Identity").any()  # no overlap fields, no Table V
 
     # the same name again needs --overwrite; a zoo method's name is taken
-    again = _run(*submit, "--name", "Identity baseline")
+    again = run_cli(*submit, "--name", "Identity baseline")
     assert again.returncode == 2 and "--overwrite" in again.stderr
-    assert _run(*submit, "--name", "Identity baseline", "--overwrite").returncode == 0
-    taken = _run(*submit, "--name", "CorrI2P")
+    assert run_cli(*submit, "--name", "Identity baseline", "--overwrite").returncode == 0
+    taken = run_cli(*submit, "--name", "CorrI2P")
     assert taken.returncode == 2 and "zoo" in taken.stderr
 
     # a file made on another test set: other frozen poses under the same pair ids
@@ -166,12 +105,12 @@ def test_submitted_predictions_join_the_leaderboard(with_my_method, tiny_data, t
             t.copy(k, o)
         o["T_cam_pc"][0, 0, 3] += 1.0
     _plain_h5py_predictions(tmp_path / "other-test.h5", other)
-    refused = _run(*[a if a != str(mine) else str(other) for a in submit], "--name", "Other")
+    refused = run_cli(*[a if a != str(mine) else str(other) for a in submit], "--name", "Other")
     assert refused.returncode == 2 and "another test set" in refused.stderr
     assert len(refused.stderr.strip().splitlines()) == 1
     with h5py.File(other, "a") as h:
         del h.attrs["test_set"]
-    refused = _run(*[a if a != str(mine) else str(other) for a in submit], "--name", "Other")
+    refused = run_cli(*[a if a != str(mine) else str(other) for a in submit], "--name", "Other")
     assert refused.returncode == 2 and "no test_set attribute" in refused.stderr
     assert len(pd.read_csv(lb / "table1_registration.csv")) == 3
 
@@ -180,11 +119,11 @@ def test_submitted_predictions_join_the_leaderboard(with_my_method, tiny_data, t
 def test_a_rerun_keeps_the_submissions(with_my_method, tiny_data, tmp_path):
     tmp, lb = with_my_method
     mine = _plain_h5py_predictions(tiny_data / "test.h5", tmp_path / "mine.h5")
-    _run("benchmark/evaluate.py", "--predictions", str(mine), "--data", str(tiny_data),
+    run_cli("benchmark/evaluate.py", "--predictions", str(mine), "--data", str(tiny_data),
          "--submit", str(lb), "--name", "Kept", "--overwrite")
     cached = {p: p.stat().st_mtime_ns for p in (tmp / "outputs").rglob("*")
               if p.name in ("model.pt", "predictions.h5")}
-    proc = _run("benchmark/run.py", "--method-dir", str(tmp / "mymethods"), "--methods",
+    proc = run_cli("benchmark/run.py", "--method-dir", str(tmp / "mymethods"), "--methods",
                 "frustum_mlp_2d", "corri2p", "--data", str(tiny_data), "--outputs",
                 str(tmp / "outputs"), "--leaderboards", str(lb), "jobs=1",
                 "protocols=[corrected]",  # the outside method's only protocol (its default)
@@ -206,7 +145,7 @@ def test_submit_refuses_older_folders_and_other_profiles(with_my_method, tiny_da
     (old / "run.json").write_text(json.dumps({"methods": ["corri2p"], "profile": "cpu"}))
     (old / "table1_registration.csv").write_text("method\nCorrI2P\n")
     (old / "per_pair" / "corri2p.csv").write_text("pair_id\n")
-    proc = _run("benchmark/evaluate.py", "--predictions", str(mine), "--data", str(tiny_data),
+    proc = run_cli("benchmark/evaluate.py", "--predictions", str(mine), "--data", str(tiny_data),
                 "--submit", str(old), "--name", "X")
     assert proc.returncode == 2 and "older version" in proc.stderr
     assert (old / "per_pair" / "corri2p.csv").is_file() and not (old / "results.json").exists()
@@ -215,7 +154,7 @@ def test_submit_refuses_older_folders_and_other_profiles(with_my_method, tiny_da
     run = json.loads((lb / "run.json").read_text())
     run["protocol"]["image"] = "160x512"
     (other / "run.json").write_text(json.dumps(run))
-    proc = _run("benchmark/evaluate.py", "--predictions", str(mine), "--data", str(tiny_data),
+    proc = run_cli("benchmark/evaluate.py", "--predictions", str(mine), "--data", str(tiny_data),
                 "--submit", str(other), "--name", "X")
     assert proc.returncode == 2 and "image 80x256 differs from the 160x512" in proc.stderr
 
@@ -227,7 +166,7 @@ def test_editing_an_outside_family_retrains_it(with_my_method, tiny_data):
     module.write_text(module.read_text() + "\n# edited: another version of the family\n")
     nets = tmp / "outputs" / "synth-kitti" / "cpu" / "networks"
     before = {d.name for d in nets.glob("frustum_mlp-*")}
-    proc = _run("benchmark/run.py", "--method-dir", str(tmp / "mymethods"), "--methods",
+    proc = run_cli("benchmark/run.py", "--method-dir", str(tmp / "mymethods"), "--methods",
                 "frustum_mlp_2d", "--data", str(tiny_data), "--outputs", str(tmp / "outputs"),
                 "--leaderboards", str(tmp / "lb-edited"), "jobs=1",
                 *[f"net.frustum_mlp.{o}" for o in TINY])

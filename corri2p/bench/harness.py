@@ -39,7 +39,7 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
 from .. import jsonio
-from ..conf import build_conf, conf_hash, conf_to_dict, save_conf
+from ..conf import at_least, build_conf, check_bounds, conf_hash, conf_to_dict, save_conf
 from ..errors import Corri2pError, InputError
 from ..filehash import checksum_matches, record_checksum
 from ..settings import leaderboards_dir, outputs_dir, prepared_dir, raw_dir
@@ -59,6 +59,7 @@ __all__ = ["BenchConf", "DATASETS", "build_bench_conf", "bench_preset_path", "pl
 
 DATASETS = ("synth-kitti", "synth-nuscenes", "kitti", "nuscenes")
 NETWORK_SOURCES = ("zoo", "train")
+TIMING_MODES = ("keep", "update")
 
 
 @dataclass
@@ -88,12 +89,23 @@ class BenchConf:
     overwrite_eval: bool = False  # recompute predictions (and scores)
     max_test_pairs: int = 0  # 0: every test pair
     leaderboards: str = ""  # default leaderboards/<dataset>
+    # the folder's rows of methods this run does not run: kept (false) or removed (true); a
+    # run of some methods adds to a leaderboard, it never removes another method's row
+    replace: bool = False
+    # the timings of a row whose results did not change: `keep` the recorded ones (a rerun
+    # rewrites no file) or `update` them with this run's
+    timings: str = "keep"
     outputs: str = ""  # default outputs/
     method_dirs: list[str] = field(default_factory=list)  # folders of method configs
     # per network name (a method config's network.name): a layer over its training config
     net: dict[str, Any] = field(default_factory=dict)
     # per method name: a layer over its pipeline options
     method: dict[str, Any] = field(default_factory=dict)
+
+
+# the numeric keys of BenchConf and the values they may take
+BENCH_BOUNDS = {"seed": at_least(0), "workers": at_least(1), "threads": at_least(0),
+                "jobs": at_least(1), "max_test_pairs": at_least(0)}
 
 
 def bench_preset_path(name: str) -> Path:
@@ -119,10 +131,14 @@ def build_bench_conf(preset: str = "", overrides: Sequence[str] = (),
     ones."""
     layers = [bench_preset_path(preset) if preset else None, values or None]
     try:
-        return build_conf(BenchConf, *layers, overrides=list(overrides), struct=False)
+        conf = build_conf(BenchConf, *layers, overrides=list(overrides), struct=False)
     except Corri2pError as e:
-        raise Corri2pError(f"bench: {str(e).removeprefix('bad configuration: ')}; valid keys: "
-                           f"{', '.join(OmegaConf.structured(BenchConf))}") from None
+        msg = str(e).removeprefix("bad configuration: ")
+        if msg.startswith("Key '"):  # an unknown key (omegaconf suggests a close one)
+            msg += f"; valid keys: {', '.join(OmegaConf.structured(BenchConf))}"
+        raise Corri2pError(f"bench: {msg}") from None
+    check_bounds(conf, BENCH_BOUNDS, "bench: ")
+    return conf
 
 
 def _prep_preset(dataset: str, profile: str) -> str:
@@ -349,12 +365,14 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
     :mod:`corri2p.eval.results`); return that folder. The tables, figures and pages are the
     reporting layer's (``corri2p.report.write_leaderboards``, which ``benchmark/run.py``
     calls)."""
-    from ..eval.predictions import read_predictions, test_set_fingerprint
+    from ..eval.predictions import read_predictions, restrict, test_set_fingerprint
     from ..eval.results import (
         MACHINE_ATTRS,
         Entry,
         load_entries,
+        merge_entries,
         protocol_of,
+        read_run,
         save_entries,
         write_run,
     )
@@ -372,6 +390,9 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
     test_file = data / "test.h5"
     out_root = (Path(conf.outputs) if conf.outputs else outputs_dir()) / conf.dataset / conf.profile
     fingerprint = _data_fingerprint(data)
+    lb = Path(conf.leaderboards) if conf.leaderboards else leaderboards_dir() / conf.dataset
+    test_set = test_set_fingerprint(test_file)
+    others = other_rows(lb, {m.name for m in plan.methods}, test_set, conf)
 
     # resolve every cache key first, so the progress bar knows the work ahead; networks with
     # the same training identity (e.g. a density variant equal to CorrI2P) share one run
@@ -379,6 +400,7 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
     roles: dict[str, dict[str, Path]] = {}  # method -> role -> run folder
     keys: dict[Path, str] = {}  # run folder -> its key
     from_zoo: set[Path] = set()  # run folders that are zoo entries
+    labels: dict[Path, str] = {}  # run folder -> network@protocol
     zoo = NetworkSource(conf, fingerprint) if conf.networks == "zoo" else None
     for m in plan.methods:
         roles[m.name] = {}
@@ -398,23 +420,41 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
             networks.setdefault(run_dir, (tconf, m))
             keys[run_dir] = key
             roles[m.name][role] = run_dir
-    methods: dict[str, tuple[Any, Path]] = {}
-    for m in plan.methods:
-        key = conf_hash({"family": m.family.name, "pipeline": m.pipeline,
-                         "options": plan.options[m.name], "code": _family_code(m),
-                         "networks": {r: keys[d] for r, d in roles[m.name].items()},
-                         "test": fingerprint, "max_pairs": conf.max_test_pairs})
-        methods[m.name] = (m, out_root / "methods" / f"{m.name}-{key}")
-
+            labels.setdefault(run_dir, f"{name}@{m.protocol}")
     stages = [_Stage("train", str(d)) for d in networks if d not in from_zoo
               and (conf.overwrite or not _reusable_model(d))]
     retrained = {Path(s.name) for s in stages}
+    if zoo is not None:
+        for d in networks:
+            if d not in from_zoo:
+                zoo.tell(labels[d], d, d in retrained)
+    methods: dict[str, tuple[Any, Path]] = {}
+    for m in plan.methods:
+        what = {"family": m.family.name, "pipeline": m.pipeline,
+                "options": plan.options[m.name], "code": _family_code(m),
+                "networks": {r: keys[d] for r, d in roles[m.name].items()},
+                "test": fingerprint}
+        key = conf_hash({**what, "max_pairs": conf.max_test_pairs})
+        mdir = out_root / "methods" / f"{m.name}-{key}"
+        if conf.max_test_pairs and not (conf.overwrite or conf.overwrite_eval or any(
+                r in retrained for r in roles[m.name].values())):
+            # the predictions of every pair hold those of the first n: reuse them if made
+            full = out_root / "methods" / f"{m.name}-{conf_hash({**what, 'max_pairs': 0})}"
+            if checksum_matches(full / "predictions.h5"):
+                mdir = full
+        methods[m.name] = (m, mdir)
+
     stages += [_Stage("predict", n) for n, (m, d) in methods.items()
                if conf.overwrite or conf.overwrite_eval
                or any(r in retrained for r in roles[n].values())
                or not _reusable_predictions(d / "predictions.h5")]
     bar = tqdm(total=len(stages) + len(methods) + 1, desc="benchmark", unit="stage",
                dynamic_ncols=True, file=sys.stderr, disable=None)
+
+    check_contracts([m for m in plan.methods
+                     if any(d in retrained for d in roles[m.name].values())],
+                    {m.name: {r: networks[d][0] for r, d in roles[m.name].items()}
+                     for m in plan.methods}, test_file, plan.options, conf.device)
 
     train_jobs = []
     for stage in (s for s in stages if s.kind == "train"):
@@ -440,7 +480,6 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
                    "data": str(data), "test_fingerprint": fingerprint}, mdir / "conf.yaml")
         to_predict[m.name] = (str(m.path), m.protocol, plan.options[m.name],
                               {r: str(d) for r, d in runs.items()}, str(mdir / "predictions.h5"))
-    lb = Path(conf.leaderboards) if conf.leaderboards else leaderboards_dir() / conf.dataset
     seconds = _predict_seconds(lb / "results.json")
     predict_jobs, job_seconds = [], {}
     for names in share_groups({n: tuple(sorted(t[3].values())) for n, t in to_predict.items()},
@@ -454,12 +493,14 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
         predict_jobs = longest_first(predict_jobs, job_seconds, "predict ")
     _run_jobs(_predict_job, predict_jobs, conf.jobs, bar)
 
-    test_set = test_set_fingerprint(test_file)
     entries = []
+    first_ids = _first_pair_ids(test_file, conf.max_test_pairs)
     for name, (m, mdir) in methods.items():
         bar.set_description(f"score {name}")
         pred_path = mdir / "predictions.h5"
         pred = read_predictions(pred_path)
+        if conf.max_test_pairs and len(pred.pair_id) > conf.max_test_pairs:  # a full file
+            pred = restrict(pred, first_ids)
         scores = score_predictions(pred, test_file, conf.max_test_pairs or None)
         (mdir / "summary.json").write_text(jsonio.dumps(scores.summary, indent=2))
         attrs = {k: v for k, v in pred.attrs.items()
@@ -478,21 +519,22 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
 
     bar.set_description("results")
     lb.mkdir(parents=True, exist_ok=True)
-    kept = [e for e in load_entries(lb) if e.source == "submission"]
+    old = load_entries(lb)
+    entries = _kept_timings(entries, old, conf.timings)
     names = {e.name for e in entries}
-    for e in kept:
-        if e.name in names:
+    for e in old:
+        if e.source == "submission" and e.name in names:
             print(f"{lb}: submission {e.name!r} is replaced by the method of that name this run "
                   "ran (its record stays in submissions.json)", file=sys.stderr)
-    save_entries(lb, entries + [e for e in kept if e.name not in names])
+    merged = merge_entries(old, entries, replace=bool(conf.replace))
+    save_entries(lb, merged)
     used = {m.network_name(r) for m in plan.methods for r in m.networks()}
-    write_run(lb, {
+    run = {
         "methods": [m.name for m in plan.methods], "profile": conf.profile,
         "protocols": list(conf.protocols),
         "max_test_pairs": int(conf.max_test_pairs),  # 0: every pair; else the first n
         "protocol": protocol_of(test_file, conf.dataset, conf.profile),
         "data": _relative(data), "test_file": _relative(test_file), "test_set": test_set,
-        "seconds": round(time.perf_counter() - t0, 1),
         "network_train_seconds": {d.name: _train_seconds(d) for d in networks},
         "networks": conf.networks,
         "networks_from_zoo": sorted(_relative(d) for d in from_zoo),
@@ -501,10 +543,124 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
         "method_overrides": {k: v for k, v in conf_to_dict(conf.method).items()
                              if k in methods or k in {m.config_name for m in plan.methods}},
         "skipped_frames": {"count": len(skipped), "frames": skipped},
-    })
+    }
+    write_run(lb, merge_runs(read_run(lb), run, others))
+    seconds_taken = round(time.perf_counter() - t0, 1)
+    _log_run(out_root, {"leaderboards": _relative(lb), "methods": run["methods"],
+                        "seconds": seconds_taken, "test_set": test_set})
+    print(f"benchmark: {len(entries)} rows in {seconds_taken} s"
+          + (f"; kept {len(others)} rows of earlier runs in {lb}" if others else ""),
+          file=sys.stderr)
     bar.update(1)
     bar.close()
     return lb
+
+
+def check_contracts(methods: list[Any], train_confs: dict[str, dict[str, Any]], test_file: Path,
+                    options: dict[str, dict[str, Any]], device: str) -> None:
+    """Before any network of ``methods`` trains: each one's contract on the first test pair
+    with its networks untrained (:func:`corri2p.methods.predict.check_contract`), so that a
+    pipeline that breaks the contract fails in seconds, not after the training."""
+    from ..methods.predict import check_contract
+
+    if not methods:
+        return
+    t0 = time.perf_counter()
+    for m in methods:
+        check_contract(m, train_confs[m.name], test_file, options[m.name], device)
+    print(f"contract: {len(methods)} methods checked on one test pair before training "
+          f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
+
+
+def other_rows(lb: Path, names: set[str], test_set: str, conf: DictConfig) -> list[str]:
+    """The method rows of the leaderboard folder ``lb`` that a run of the methods ``names``
+    keeps (those it does not run), checked before any work: rows of another test set, of
+    another ``max_test_pairs`` or profile cannot share the tables with this run's, so such a
+    run is refused unless ``replace`` (which removes them, saying so)."""
+    from ..eval.results import load_entries, read_run
+
+    if not (lb / "results.json").is_file():
+        return []
+    others = [e for e in load_entries(lb) if e.source == "method" and e.name not in names]
+    if not others:
+        return []
+    if conf.replace:
+        print(f"{lb}: replace=true: removing the rows of {len(others)} methods this run does "
+              f"not run ({', '.join(e.name for e in others)})", file=sys.stderr)
+        return []
+    run = read_run(lb)
+    why = ""
+    if any(e.test_set != test_set for e in others):
+        why = "another test set"
+    elif int(run.get("max_test_pairs") or 0) != int(conf.max_test_pairs):
+        why = f"max_test_pairs={int(run.get('max_test_pairs') or 0)}"
+    elif run.get("profile", conf.profile) != conf.profile:
+        why = f"profile {run.get('profile')}"
+    if why:
+        raise Corri2pError(
+            f"{lb}: holds the rows of {len(others)} other methods scored on {why} "
+            f"({', '.join(e.name for e in others[:4])}{', ...' if len(others) > 4 else ''}); "
+            "this run's rows cannot share their tables: write elsewhere (--leaderboards DIR), "
+            "or pass replace=true to remove them")
+    return [e.name for e in others]
+
+
+def merge_runs(prev: dict[str, Any], run: dict[str, Any], others: list[str]) -> dict[str, Any]:
+    """``run.json`` of a folder whose rows are this ``run``'s and the ``others`` kept from
+    earlier runs (``prev``): their methods, networks and overrides joined to this run's."""
+    if not others or not prev:
+        return run
+    out = dict(run)
+    out["methods"] = [m for m in prev.get("methods", []) if m in others] + run["methods"]
+    out["network_train_seconds"] = {**(prev.get("network_train_seconds") or {}),
+                                    **run["network_train_seconds"]}
+    out["networks_from_zoo"] = sorted({*(prev.get("networks_from_zoo") or []),
+                                       *run["networks_from_zoo"]})
+    for key in ("net_overrides", "method_overrides"):
+        out[key] = {**(prev.get(key) or {}), **run[key]}
+    return out
+
+
+def _kept_timings(entries: list[Any], old: list[Any], timings: str) -> list[Any]:
+    """``entries`` with the recorded timings of those whose results did not change
+    (``timings=keep``; :func:`corri2p.eval.results.keep_timings`)."""
+    from ..eval.results import keep_timings
+
+    if timings not in TIMING_MODES:
+        raise Corri2pError(f"timings: {timings!r} is not one of {', '.join(TIMING_MODES)}")
+    if timings == "update":
+        return entries
+    before = {e.name: e for e in old if e.source == "method"}
+    out, kept = [], 0
+    for e in entries:
+        k = keep_timings(e, before[e.name]) if e.name in before else None
+        kept += k is not None
+        out.append(k or e)
+    if kept:
+        print(f"timings: {kept} of {len(entries)} rows have the results already recorded; their "
+              "recorded timings are kept (timings=update records this run's, which are in "
+              "each method's summary.json under outputs/)", file=sys.stderr)
+    return out
+
+
+def _first_pair_ids(test_file: Path, n: int) -> list[str]:
+    """The ids of the first ``n`` test pairs ([] for ``n`` 0: every pair)."""
+    if not n:
+        return []
+    from ..data.pairs import PairFile
+
+    with PairFile(test_file) as f:
+        return list(f.pair_ids[:n])
+
+
+def _log_run(out_root: Path, record: dict[str, Any]) -> None:
+    """Append a run's record (date, seconds) to ``<outputs>/<dataset>/<profile>/runs.jsonl``."""
+    import datetime as dt
+
+    out_root.mkdir(parents=True, exist_ok=True)
+    record = {"date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"), **record}
+    with open(out_root / "runs.jsonl", "a") as f:
+        f.write(jsonio.dumps(record) + "\n")
 
 
 class NetworkSource:
@@ -516,6 +672,7 @@ class NetworkSource:
         self.root = zoo_root(conf.zoo)
         self.spec = zoo_spec(self.root)
         self.said: set[str] = set()
+        self.why: dict[str, str] = {}  # network@protocol -> why its entry did not apply
         self.found: dict[tuple, tuple[Any, str]] = {}
 
     def entry(self, m: Any, role: str, data: str, layer: dict[str, Any]
@@ -531,12 +688,18 @@ class NetworkSource:
         entry, why = self.found[memo]
         if entry is not None:
             return entry.path, tconf
-        label = f"{name}@{m.protocol}"
-        if label not in self.said:
-            self.said.add(label)
-            print(f"zoo: {label}: {why}; training it here at the bench's budget",
-                  file=sys.stderr)
+        self.why[f"{name}@{m.protocol}"] = why
         return None
+
+    def tell(self, label: str, run_dir: Path, trained: bool) -> None:
+        """Say once why the zoo's entry of ``label`` did not apply, and what the run does
+        instead: train ``run_dir`` here, or reuse the network trained there before."""
+        if label in self.said or label not in self.why:
+            return
+        self.said.add(label)
+        then = ("training it here at the bench's budget" if trained else
+                f"using the network trained here before ({_relative(run_dir)})")
+        print(f"zoo: {label}: {self.why[label]}; {then}", file=sys.stderr)
 
 
 def zoo_train_conf(spec: dict[str, Any], conf: DictConfig, m: Any, role: str, data: str,

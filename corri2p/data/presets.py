@@ -8,7 +8,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
-from ..conf import build_conf
+from ..conf import above, at_least, between, build_conf, check_bounds
 from ..errors import Corri2pError
 
 __all__ = ["PrepPreset", "load_preset", "preset_name", "list_presets", "PRESET_DIR"]
@@ -70,4 +70,19 @@ def load_preset(name: str, overrides: list[str] | tuple[str, ...] = ()) -> DictC
     path = PRESET_DIR / f"{name}.yaml"
     if name != DEFAULT_PRESET and not path.exists():
         raise Corri2pError(f"unknown preset {name!r}; known: {', '.join(list_presets())}")
-    return build_conf(PrepPreset, path if path.exists() else None, overrides=overrides)
+    conf = build_conf(PrepPreset, path if path.exists() else None, overrides=overrides)
+    check_bounds(conf, PREP_BOUNDS, f"prep preset {name}: ")
+    for key in ("crop_hw", "store_hw"):
+        hw = list(conf[key])
+        if len(hw) != 2 or not all(isinstance(x, int) and x > 0 for x in hw):
+            raise Corri2pError(f"prep preset {name}: {key}: {hw} is not two positive integers "
+                               "(height, width)")
+    return conf
+
+
+# the numeric keys of PrepPreset and the values they may take
+PREP_BOUNDS = {"num_points": at_least(1), "voxel_size": at_least(0),
+               "normal_radius": above(0), "normal_max_nn": at_least(1), "top_crop": at_least(0),
+               "resize": between(0, 1, open_lo=True), "max_translation": at_least(0),
+               "sweep_step": at_least(1), "cam_max_dist": at_least(0),
+               "min_points": at_least(0), "min_in_image": at_least(0)}

@@ -39,7 +39,7 @@ import numpy as np
 from ..errors import InputError
 
 __all__ = ["PREDICTIONS_VERSION", "Predictions", "read_predictions", "write_predictions",
-           "test_set_fingerprint"]
+           "test_set_fingerprint", "restrict"]
 
 PREDICTIONS_VERSION = 1
 SCALARS = {"valid": np.bool_, "time_net_s": np.float64, "time_solver_s": np.float64,
@@ -60,6 +60,19 @@ class Predictions:
 
     def index(self) -> dict[str, int]:
         return {p: i for i, p in enumerate(self.pair_id)}
+
+
+def restrict(pred: Predictions, pair_ids: list[str]) -> Predictions:
+    """``pred`` with only the pairs of ``pair_ids`` (in ``pred``'s order): a file of every
+    test pair scored as a run of the first ``n`` (``max_test_pairs``)."""
+    from dataclasses import replace
+
+    keep = set(pair_ids)
+    rows = [i for i, p in enumerate(pred.pair_id) if p in keep]
+    extra = {k: v[rows] if isinstance(v, np.ndarray) else [v[i] for i in rows]
+             for k, v in pred.extra.items()}
+    return replace(pred, pair_id=[pred.pair_id[i] for i in rows], T_est=pred.T_est[rows],
+                   valid=pred.valid[rows], extra=extra)
 
 
 def test_set_fingerprint(test_file: str | Path) -> str:

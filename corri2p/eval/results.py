@@ -11,8 +11,14 @@ A leaderboard folder (``leaderboards/<dataset>/``) holds:
 - ``run.json``: the harness run (protocol, test set, overrides, timings), when there was one;
 - ``submissions.json``: the record of every submission (name, checksum, date, test set).
 
-The harness replaces the ``method`` entries with those of its run and keeps the submissions;
-a submission replaces (with ``overwrite``) or adds its own entry.
+A harness run replaces the entries of the methods it ran and keeps every other entry
+(:func:`merge_entries`: the rows of earlier runs of other methods, and the submissions); only
+:func:`remove_entries` (``benchmark/leaderboard.py remove``) or a run with ``replace=true``
+removes a row. A submission replaces (with ``overwrite``) or adds its own entry.
+
+Timings are measurements, not results: an entry whose results (every per-pair value but the
+timings, the summary, the curves and the attributes) equal those already recorded keeps the
+recorded timings (:func:`keep_timings`), so a rerun that moves no result rewrites no file.
 """
 
 from __future__ import annotations
@@ -32,7 +38,8 @@ from .predictions import read_predictions, test_set_fingerprint
 from .score import Scores, score_predictions
 
 __all__ = ["Entry", "load_entries", "save_entries", "read_run", "write_run", "submit",
-           "submission_groups", "protocol_of", "SOURCES"]
+           "submission_groups", "protocol_of", "SOURCES", "TIMINGS", "merge_entries",
+           "keep_timings", "same_results", "remove_entries"]
 
 SOURCES = ("method", "submission")
 RESULTS = "results.json"
@@ -40,6 +47,8 @@ SUBMISSIONS = "submissions.json"
 RUN = "run.json"
 # predictions-file attributes that name paths of one machine: not kept in results.json
 MACHINE_ATTRS = ("test_file", "runs")
+# the measured times of an entry: per-pair columns and summary keys of the same names
+TIMINGS = ("time_net_s", "time_solver_s")
 
 
 @dataclass
@@ -86,6 +95,73 @@ def save_entries(folder: str | Path, entries: list[Entry]) -> Path:
     return path
 
 
+def _results_text(e: Entry) -> tuple[str, str]:
+    """An entry's results without its timings, as they are written: the per-pair table
+    (6 significant digits) and the summary, curves and attributes (JSON)."""
+    table = e.scores.per_pair.drop(columns=[c for c in TIMINGS if c in e.scores.per_pair])
+    rest = {"summary": {k: v for k, v in e.scores.summary.items() if k not in TIMINGS},
+            "curves": _curves_to_json(e.scores.curves), "attrs": e.attrs,
+            "groups": list(e.groups), "test_set": e.test_set}
+    return (table.to_csv(index=False, float_format="%.6g"),
+            jsonio.dumps(rest, sort_keys=True))
+
+
+def same_results(a: Entry, b: Entry) -> bool:
+    """True when ``a`` and ``b`` have the same results, timings aside, as written."""
+    return _results_text(a) == _results_text(b)
+
+
+def keep_timings(new: Entry, old: Entry) -> Entry | None:
+    """``new`` with the timings of ``old`` (per pair and in the summary) when their results
+    are the same (:func:`same_results`), else None."""
+    if not same_results(new, old):
+        return None
+    per_pair = new.scores.per_pair.copy()
+    for c in TIMINGS:
+        if c in per_pair and c in old.scores.per_pair:
+            per_pair[c] = old.scores.per_pair[c].to_numpy()
+    summary = dict(new.scores.summary)
+    for k in TIMINGS:
+        if k in summary and k in old.scores.summary:
+            summary[k] = old.scores.summary[k]
+    from dataclasses import replace
+
+    return replace(new, scores=Scores(per_pair, summary, new.scores.curves))
+
+
+def merge_entries(old: list[Entry], new: list[Entry], replace: bool = False) -> list[Entry]:
+    """The entries of a folder after a harness run gave ``new``: each old entry of a name in
+    ``new`` replaced in its place, the others kept (with ``replace``, only the submissions),
+    the new names after them in their order. A submission of a name the run gave is replaced
+    by the run's method."""
+    by_name = {e.name: e for e in new}
+    out = [by_name.pop(e.name) if e.name in by_name else e for e in old
+           if e.name in by_name or not replace or e.source == "submission"]
+    return out + list(by_name.values())
+
+
+def remove_entries(folder: str | Path, names: list[str]) -> list[str]:
+    """Remove the entries ``names`` (methods or submissions) from a leaderboard folder, with
+    their per-pair CSVs and their names in ``run.json``'s methods; return the names removed.
+    ``submissions.json`` keeps its record of a removed submission. An unknown name raises,
+    naming the folder's entries."""
+    folder = Path(folder)
+    entries = load_entries(folder)
+    have = [e.name for e in entries]
+    unknown = [n for n in names if n not in have]
+    if unknown:
+        from ..errors import did_you_mean
+
+        raise Corri2pError(f"{folder}: no row {unknown[0]!r}{did_you_mean(unknown[0], have)}; "
+                           f"its rows: {', '.join(have) or 'none'}")
+    save_entries(folder, [e for e in entries if e.name not in names])
+    run = read_run(folder)
+    if run.get("methods"):
+        run["methods"] = [m for m in run["methods"] if m not in names]
+        write_run(folder, run)
+    return [n for n in have if n in names]
+
+
 def load_entries(folder: str | Path) -> list[Entry]:
     """The entries of a leaderboard folder, in their order ([] when it has none)."""
     folder = Path(folder)
@@ -115,7 +191,9 @@ def read_run(folder: str | Path) -> dict[str, Any]:
 
 def write_run(folder: str | Path, run: dict[str, Any]) -> Path:
     path = Path(folder) / RUN
-    path.write_text(jsonio.dumps(run, indent=2))
+    tmp = path.with_name(path.name + ".partial")
+    tmp.write_text(jsonio.dumps(run, indent=2))
+    tmp.replace(path)
     return path
 
 

@@ -51,7 +51,7 @@ from typing import Any, Optional
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from ..conf import build_conf
+from ..conf import above, at_least, between, build_conf, check_bounds
 from ..errors import Corri2pError
 from ..train.conf import PROFILES, build_train_conf
 from .family import DEFAULT_PROTOCOL, PROTOCOLS, Family
@@ -293,19 +293,40 @@ def load_method(path: str | Path, check_training: bool = True) -> Method:
     return method.under(conf.protocols[0])  # (a method of the official protocol only: @official)
 
 
-def load_methods(extra_dirs: Iterable[str | Path] = ()) -> dict[str, Method]:
+class Methods(dict):
+    """The loaded methods by name (a ``dict``), and in ``broken`` the error of each config that
+    failed to load, by name: a broken config of a folder keeps only its own method out."""
+
+    def __init__(self, *args: Any, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        self.broken: dict[str, str] = {}
+
+
+def load_methods(extra_dirs: Iterable[str | Path] = (), check_training: bool = True,
+                 strict: bool = False) -> Methods:
     """Every method of the zoo and of ``extra_dirs`` (and ``$CORRI2P_METHOD_PATH``), by name;
-    the zoo first, each folder's in name order. Two configs of one name raise."""
-    out: dict[str, Method] = {}
+    the zoo first, each folder's in name order. Two configs of one name raise. A config of
+    ``extra_dirs`` that fails to load is left out with a warning naming it and the problem,
+    its error kept in ``.broken`` (:func:`select` raises it when the method is asked for by
+    name); with ``strict``, or for a config of the zoo, it raises.
+    ``check_training``: as :func:`load_method` (False: listing only)."""
+    out = Methods()
+    zoo = zoo_dir().resolve()
     for d in method_dirs(extra_dirs):
         for path in sorted(d.glob("*.yaml")):
             if path.stem in GROUPS:
                 raise Corri2pError(f"{path}: a method cannot be named like the group "
                                    f"{path.stem!r}")
-            if path.stem in out:
-                raise Corri2pError(f"{path}: method {path.stem!r} is also defined by "
-                                   f"{out[path.stem].path}")
-            out[path.stem] = load_method(path)
+            if path.stem in out or path.stem in out.broken:
+                first = out[path.stem].path if path.stem in out else "another folder"
+                raise Corri2pError(f"{path}: method {path.stem!r} is also defined by {first}")
+            try:
+                out[path.stem] = load_method(path, check_training=check_training)
+            except Corri2pError as e:
+                if strict or d.resolve() == zoo:
+                    raise
+                out.broken[path.stem] = str(e)
+                print(f"warning: method {path.stem} left out: {e}", file=sys.stderr)
     return out
 
 
@@ -333,9 +354,15 @@ def select(names_or_groups: Iterable[str], methods: dict[str, Method]) -> list[M
                 raise Corri2pError(f"{token!r}: select the method {token.partition('@')[0]!r} "
                                    f"and its protocols with protocols=[...] (e.g. "
                                    f"protocols=[{token.partition('@')[2] or 'official'}])")
+            elif token in getattr(methods, "broken", {}):
+                raise Corri2pError(methods.broken[token])
             else:
-                raise Corri2pError(f"unknown method {token!r}; known: {', '.join(methods)} "
-                                   f"(groups: {', '.join(GROUPS)})")
+                from ..errors import did_you_mean
+
+                raise Corri2pError(f"unknown method or group {token!r}"
+                                   f"{did_you_mean(token, [*GROUPS, *methods])}; groups: "
+                                   f"{', '.join(GROUPS)}; methods: {', '.join(methods)} "
+                                   "(benchmark/run.py --list-methods)")
             for m in found:
                 out.setdefault(m.name, m)
     if not out:
@@ -343,21 +370,35 @@ def select(names_or_groups: Iterable[str], methods: dict[str, Method]) -> list[M
     return list(out.values())
 
 
-def describe_methods(methods: dict[str, Method]) -> str:
-    """A table of every method: name, family / pipeline, network(s), options, groups."""
-    from tabulate import tabulate
+def describe_methods(methods: dict[str, Method], width: int = 100,
+                     labels: Mapping[str, str] | None = None) -> str:
+    """Every method, one block each, at most ``width`` characters a line: its name and
+    label (its config's, else ``labels``' for its name), then labelled lines: what it is
+    (family / pipeline, networks, options), where it runs (groups, protocols) and its config
+    when outside the zoo; the groups at the end."""
+    import textwrap
 
-    rows = []
+    lines = []
     for m in methods.values():
-        o = dict(m.conf.options)
-        nets = m.network_name() + (f" (+ scores of {m.network_name('score_network')})"
+        nets = m.network_name() + (f" + scores of {m.network_name('score_network')}"
                                    if "score_network" in m.networks() else "")
-        rows.append((m.config_name, f"{m.family.name} / {m.pipeline}", nets,
-                     ", ".join(f"{k}={v}" for k, v in o.items()), " ".join(m.groups),
-                     " ".join(m.conf.protocols),
-                     "" if m.path.parent == zoo_dir() else str(m.path)))
-    return tabulate(rows, headers=("name", "family / pipeline", "network", "options",
-                                   "groups", "protocols", "config (outside the zoo)"))
+        opts = ", ".join(f"{k}={v}" for k, v in dict(m.conf.options).items()) or "defaults"
+        label = m.conf.label or (labels or {}).get(m.config_name) or m.config_name
+        lines.append(f"{m.config_name}: {label}")
+        fields = [("method", f"{m.family.name} / {m.pipeline}; network {nets}"),
+                  ("options", opts),
+                  ("runs in", f"groups {' '.join(m.groups) or '-'}; protocols "
+                              f"{' '.join(m.conf.protocols)}")]
+        if m.path.parent.resolve() != zoo_dir().resolve():
+            fields.append(("config", str(m.path)))
+        for label, text in fields:
+            lines += textwrap.wrap(text, width, initial_indent=f"    {label + ':':9}",
+                                   subsequent_indent=" " * 13)
+    broken = getattr(methods, "broken", {})
+    for name, err in broken.items():
+        lines += textwrap.wrap(f"{name}: left out: {err}", width, subsequent_indent=" " * 4)
+    lines += ["", *textwrap.wrap("groups (--methods GROUP): " + ", ".join(GROUPS), width)]
+    return "\n".join(lines)
 
 
 def network_train_conf(method: Method, profile: str, data_dir: str = "",
@@ -387,9 +428,23 @@ def network_train_conf(method: Method, profile: str, data_dir: str = "",
                       overrides], sort_keys=True, default=str)
     if key not in _TRAIN_CONFS:
         where = f"method {method.name} ({method.path}): {role} {method.network_name(role)}"
-        _TRAIN_CONFS[key] = build_train_conf(method.family, profile, *layers,
-                                             overrides=overrides, where=where)
+        tconf = build_train_conf(method.family, profile, *layers, overrides=overrides,
+                                 where=where)
+        check_bounds(tconf, TRAIN_BOUNDS, f"{where}: ")
+        _TRAIN_CONFS[key] = tconf
     return _TRAIN_CONFS[key]
+
+
+# the numeric keys of a training config (corri2p.train.conf.TrainConf) and their values
+TRAIN_BOUNDS = {
+    "num_points": at_least(0), "epochs": at_least(1), "batch_size": at_least(1),
+    "lr": above(0), "lr_gamma": between(0, 1, open_lo=True), "lr_step_epochs": at_least(1),
+    "lr_min": at_least(0), "num_workers": at_least(0), "seed": at_least(0),
+    "max_steps_per_epoch": at_least(0), "stop_after_epochs": at_least(0),
+    "threads": at_least(0), "jitter.brightness": between(0, 1), "jitter.contrast": between(0, 1),
+    "jitter.saturation": between(0, 1), "jitter.hue": between(0, 0.5),
+    "val.every_epochs": at_least(0), "val.max_pairs": at_least(0),
+    "val.batch_size": at_least(1), "val.score_threshold": between(0, 1)}
 
 
 # network_train_conf's results in this process, by their inputs: OmegaConf's merges cost a

@@ -11,8 +11,10 @@ of your own beside your config, docs/ADDING_A_METHOD.md) defines one :class:`Fam
   (the ``loss`` section) and ``validate(model, loader, device, train_conf) -> dict``;
 - inference: ``pipelines``, name -> :class:`Pipeline` (the first is the default): a function
   ``run(out, ctx, options, rng) -> row`` (see :mod:`corri2p.methods.predict` for ``out``,
-  ``ctx`` and ``row``) with its options dataclass, and an optional ``check(options)`` that
-  raises on a bad option value before any work starts;
+  ``ctx`` and ``row``) with its options dataclass, an optional ``check(options)`` that
+  raises on a bad option value before any work starts, and optionally the ``fields`` its rows
+  hold (checked on the first test pair with untrained networks before anything trains:
+  ``corri2p.methods.predict.check_contract``);
 - protocols (:data:`PROTOCOLS`): ``corrected`` is the family's defaults; every other protocol
   is a :class:`ProtocolLayer` in ``protocols``, layers over the training config (all
   profiles, then per profile) and over each pipeline's options (``official``: what the
@@ -41,6 +43,10 @@ class Pipeline:
     options: type  # dataclass: every option and its default
     check: Callable[[Any], None] | None = None  # raises Corri2pError on a bad value
     doc: str = ""
+    # the optional predictions fields its rows hold besides T_est (corri2p.methods.predict
+    # .ROW_FIELDS), checked on the first pair before training; None: whatever the first row
+    # holds (then every row holds the same)
+    fields: tuple[str, ...] | None = None
 
 
 @dataclass(frozen=True)

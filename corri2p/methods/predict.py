@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import h5py
 import numpy as np
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
@@ -50,8 +51,13 @@ from ..train.checkpoint import load_checkpoint
 from .config import Method
 from .family import Family
 
-__all__ = ["PredictTask", "load_network", "model_stats", "predict", "predict_group",
-           "subsample_index"]
+__all__ = ["PredictTask", "ROW_FIELDS", "check_row", "check_contract", "load_network",
+           "model_stats", "predict", "predict_group", "subsample_index"]
+
+# what a pipeline's row may hold (docs/ADDING_A_METHOD.md "The contract"): T_est is required,
+# every other field optional (in every row of a method or in none)
+ROW_FIELDS = ("T_est", "valid", "time_solver_s", "num_corr", "num_inliers", "pc_overlap",
+              "img_overlap", "corr_point_index", "corr_uv", "grid_stride")
 
 
 def load_network(path: str | Path, family: Family, device: str | torch.device = "cpu"
@@ -149,8 +155,18 @@ def model_stats(model: torch.nn.Module, batch: dict, device: torch.device,
     n_params = sum(p.numel() for p in model.parameters())
     n_buffers = sum(b.numel() for b in model.buffers())
     fc = FlopCounterMode(display=False)
-    with fc:
-        model(batch, generator=torch.Generator().manual_seed(gen_seed))
+    # the counter's module tracker hooks every output that requires a gradient, and fails on
+    # one without a gradient function (an output that is a view of a parameter): count with
+    # the parameters frozen (the same operations, the same count)
+    frozen = [p for p in model.parameters() if p.requires_grad]
+    try:
+        for p in frozen:
+            p.requires_grad_(False)
+        with fc:
+            model(batch, generator=torch.Generator().manual_seed(gen_seed))
+    finally:
+        for p in frozen:
+            p.requires_grad_(True)
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
         base = torch.cuda.memory_allocated(device)
@@ -225,6 +241,9 @@ class PredictTask:
     out_path: str | Path
     options: Mapping[str, Any] | None = None
     num_points: int | None = None
+    # role -> (network, its training config) given in memory instead of ``runs`` (the
+    # contract check of :func:`check_contract`, on untrained networks)
+    networks: Mapping[str, tuple[torch.nn.Module, dict[str, Any]]] | None = None
 
 
 def predict(method: Method, runs: str | Path | Mapping[str, Any], test_file: str | Path,
@@ -279,11 +298,17 @@ def predict_group(tasks: list[PredictTask], test_file: str | Path, device: str =
     plans = []
     for t in tasks:
         fam = t.method.family.name
-        paths = _runs_by_role(t.method, t.runs)
-        keys = {r: (p.resolve(), fam) for r, p in paths.items()}
-        for r, p in paths.items():
-            if keys[r] not in nets:
-                nets[keys[r]] = load_network(p, t.method.family, dev)
+        if t.networks is not None:  # in memory
+            paths = {r: Path(f"<{r} in memory>") for r in t.networks}
+            keys = {r: (Path(f"<{id(net)}>"), fam) for r, (net, _) in t.networks.items()}
+            for r, (net, conf) in t.networks.items():
+                nets[keys[r]] = (net.to(dev).eval(), conf)
+        else:
+            paths = _runs_by_role(t.method, t.runs)
+            keys = {r: (p.resolve(), fam) for r, p in paths.items()}
+            for r, p in paths.items():
+                if keys[r] not in nets:
+                    nets[keys[r]] = load_network(p, t.method.family, dev)
         model, train_conf = nets[keys["network"]]
         n = t.num_points if t.num_points is not None else int(train_conf.get("num_points", 0)
                                                                   or 0)
@@ -322,12 +347,14 @@ def predict_group(tasks: list[PredictTask], test_file: str | Path, device: str =
                 item, batch = v.item, v.batch
                 pid = item["pair_id"]
                 gseed = pair_seed(seed, pid, "nodes")
+                name = plan["task"].method.name
                 out, t_net = _forward(outs, stats, nets, plan["keys"]["network"],
-                                      plan["view"], batch, gseed, dev)
+                                      plan["view"], batch, gseed, dev, (name, "network", pid))
                 out = _numpy_out(out)
                 if "score_network" in plan["keys"]:
                     s_out, t_score = _forward(outs, stats, nets, plan["keys"]["score_network"],
-                                              plan["view"], batch, gseed, dev)
+                                              plan["view"], batch, gseed, dev,
+                                              (name, "score_network", pid))
                     out.update(_numpy_out(s_out, keys=("img_score", "pc_score")))
                     t_net += t_score
                 H, W = nets[plan["keys"]["network"]][0].image_hw
@@ -336,18 +363,23 @@ def predict_group(tasks: list[PredictTask], test_file: str | Path, device: str =
                                        "K": item["K"].double().numpy(),
                                        "points": item["points"].double().numpy(),
                                        "oracle": _oracle(batch, (H, W))}
-                name = plan["task"].method.name
                 try:
                     row = plan["run"](out, ctx, plan["opt"], rng_for(seed, pid,
                                                                      f"predict/{name}"))
                 except Corri2pError as e:  # one line that names the method of the group
                     raise Corri2pError(f"method {name}, pair {pid}: {e}") from e
                 except Exception as e:  # a bug: its traceback, with the method and pair
-                    e.add_note(f"while predicting pair {pid} with method {name}")
+                    e.add_note(f"while running the pipeline {plan['task'].method.pipeline!r} "
+                               f"of method {name} on pair {pid}")
                     raise
+                plan["fields"] = check_row(row, len(item["points"]), plan.get("fields"),
+                                           f"method {name}, pair {pid}",
+                                           plan["task"].method.family.pipeline(
+                                               plan["task"].method.pipeline).fields)
                 if "grid_stride" in row:
                     plan["strides"].add(int(row.pop("grid_stride")))
-                row["pc_overlap"] = _propagate(row["pc_overlap"], v.nearest)
+                if "pc_overlap" in row:
+                    row["pc_overlap"] = _propagate(np.asarray(row["pc_overlap"]), v.nearest)
                 if "corr_point_index" in row:
                     row["corr_point_index"] = v.keep[row["corr_point_index"]].astype(np.int32)
                     row["corr_uv"] = np.asarray(row["corr_uv"], np.float32).reshape(-1)
@@ -359,21 +391,35 @@ def predict_group(tasks: list[PredictTask], test_file: str | Path, device: str =
 
 
 def _forward(outs: dict, stats: dict, nets: dict, nkey: tuple, vkey: tuple, batch: dict,
-             gseed: int, dev: torch.device) -> tuple[dict, float]:
+             gseed: int, dev: torch.device, who: tuple[str, str, str]) -> tuple[dict, float]:
     """The outputs of network ``nkey`` on this pair's ``batch`` (view ``vkey``) and the
     seconds they took: computed on the first call for this pair, then the same outputs (and
     ``stats[nkey, vkey]``, its model statistics, on its first pair ever, also the warm-up pass
-    before any timing)."""
+    before any timing). ``who``: (method, role, pair), named by an error."""
     if (nkey, vkey) not in outs:
         model = nets[nkey][0]
         gseed %= 2**63
+        method, role, pid = who
         if (nkey, vkey) not in stats:
-            stats[nkey, vkey] = model_stats(model, batch, dev, gseed)
+            try:
+                stats[nkey, vkey] = model_stats(model, batch, dev, gseed)
+            except Exception as e:  # the suite's counters on a network of any family
+                raise Corri2pError(
+                    f"method {method}: {role}: the model statistics of Table IV (FLOPs, "
+                    f"peak memory) fail on pair {pid}: {type(e).__name__}: "
+                    f"{str(e).splitlines()[0] if str(e) else ''}") from e
         _sync(dev)
         t0 = time.perf_counter()
-        with torch.no_grad():
-            out = model(batch, generator=torch.Generator().manual_seed(gseed))
+        try:
+            with torch.no_grad():
+                out = model(batch, generator=torch.Generator().manual_seed(gseed))
+        except Exception as e:
+            e.add_note(f"while running the {role} of method {method} on pair {pid}")
+            raise
         _sync(dev)
+        if not isinstance(out, Mapping):
+            raise Corri2pError(f"method {method}: {role}: forward must return a dict of "
+                               f"tensors (docs/ADDING_A_METHOD.md), got {type(out).__name__}")
         outs[nkey, vkey] = (out, time.perf_counter() - t0)
     return outs[nkey, vkey]
 
@@ -415,3 +461,124 @@ def _device_name(dev: torch.device) -> str:
     if dev.type == "cuda":
         return f"cuda ({torch.cuda.get_device_name(dev)})"
     return "cpu"
+
+
+def _field_problem(name: str, value: Any, n_points: int, row: Mapping[str, Any]) -> str:
+    """What is wrong with field ``name`` of a row ("" when nothing)."""
+    try:
+        x = np.asarray(value)
+    except Exception as e:  # anything that is no array
+        return f"not an array ({type(e).__name__})"
+    if name == "T_est":
+        return "" if x.shape == (4, 4) and x.dtype.kind in "fiu" else \
+            f"shape {x.shape} of {x.dtype}, expected a (4, 4) float matrix (NaN: no estimate)"
+    if name == "valid":
+        return "" if x.shape == () and x.dtype.kind in "bi" and int(x) in (0, 1) else \
+            f"{value!r}, expected a bool"
+    if name == "time_solver_s":
+        return "" if x.shape == () and x.dtype.kind in "fiu" and np.isfinite(x) and x >= 0 \
+            else f"{value!r}, expected seconds (a number >= 0)"
+    if name in ("num_corr", "num_inliers", "grid_stride"):
+        least = 1 if name == "grid_stride" else 0
+        return "" if x.shape == () and x.dtype.kind in "iu" and x >= least else \
+            f"{value!r}, expected an integer >= {least}"
+    if name == "pc_overlap":
+        return "" if x.shape == (n_points,) and x.dtype.kind in "biu" else \
+            f"shape {x.shape} of {x.dtype}, expected ({n_points},) flags, one per point " \
+            "the network saw"
+    if name == "img_overlap":
+        return "" if x.ndim == 2 and x.dtype.kind in "biu" else \
+            f"shape {x.shape} of {x.dtype}, expected (h, w) flags on the output grid"
+    if name == "corr_point_index":
+        if "corr_uv" not in row:
+            return "given without corr_uv (both or neither)"
+        ok = x.ndim == 1 and (x.size == 0 or (x.dtype.kind in "iu" and x.min() >= 0
+                                               and x.max() < n_points))
+        return "" if ok else f"shape {x.shape} of {x.dtype}, expected indices into the " \
+                             f"{n_points} points the network saw"
+    if name == "corr_uv":
+        n = np.asarray(row.get("corr_point_index", [])).size
+        if "corr_point_index" not in row:
+            return "given without corr_point_index (both or neither)"
+        return "" if x.dtype.kind in "fiu" and x.size == 2 * n else \
+            f"{x.size} numbers for {n} matches, expected (M, 2) pixels"
+    return ""
+
+
+def check_row(row: Any, n_points: int, first: tuple[str, ...] | None, where: str,
+              declared: tuple[str, ...] | None = None) -> tuple[str, ...]:
+    """Check a pipeline's row against the contract (:data:`ROW_FIELDS`; the points the
+    network saw: ``n_points``) and against the fields of the method's first row (``first``)
+    or, for that one, its pipeline's ``declared`` fields; return the row's fields. A
+    violation raises one line: ``where``, the field and the problem."""
+    if not isinstance(row, Mapping):
+        raise Corri2pError(f"{where}: the pipeline returned {type(row).__name__}, not a dict "
+                           "of fields (docs/ADDING_A_METHOD.md, \"The contract\")")
+    unknown = sorted(set(row) - set(ROW_FIELDS))
+    if unknown:
+        raise Corri2pError(f"{where}: field {unknown[0]!r} is not a predictions field; a row "
+                           f"holds {', '.join(ROW_FIELDS)} (docs/FORMAT.md)")
+    if "T_est" not in row:
+        raise Corri2pError(f"{where}: field 'T_est' is missing: every row needs one (NaN "
+                           "when the pipeline gives no pose)")
+    for name in ROW_FIELDS:
+        if name in row:
+            problem = _field_problem(name, row[name], n_points, row)
+            if problem:
+                raise Corri2pError(f"{where}: field {name!r}: {problem}")
+    fields = tuple(f for f in ROW_FIELDS if f in row)
+    expected = first if first is not None else (
+        tuple(f for f in ROW_FIELDS if f in {"T_est", *declared}) if declared is not None
+        else None)
+    if expected is not None and fields != expected:
+        missing = sorted(set(expected) - set(fields))
+        extra = sorted(set(fields) - set(expected))
+        what = "declared by its pipeline" if first is None else "of its first pair"
+        raise Corri2pError(
+            f"{where}: " + (f"field {missing[0]!r} is missing" if missing else
+                            f"field {extra[0]!r} is not") + f" among the fields {what} "
+            f"({', '.join(expected)}); a field is in every row of a method or in none")
+    return fields
+
+
+def check_contract(method: Method, train_confs: Mapping[str, Any], test_file: str | Path,
+                   options: Mapping[str, Any] | None = None, device: str = "cpu"
+                   ) -> tuple[str, ...]:
+    """The contract of a method checked before its networks train: its networks, built
+    untrained from ``train_confs`` (role -> training config), and its pipeline run on the
+    first test pair, the row checked (:func:`check_row`), the predictions file written and
+    scored; return the row's fields. A violation raises one line naming the method, the field
+    or the step (network, model statistics, pipeline, scoring)."""
+    import tempfile
+
+    from omegaconf import DictConfig, OmegaConf
+
+    from ..eval.predictions import read_predictions
+    from ..eval.score import score_predictions
+
+    torch.manual_seed(0)
+    networks = {}
+    for role, tconf in train_confs.items():
+        conf = OmegaConf.to_container(tconf, resolve=True) if isinstance(tconf, DictConfig) \
+            else dict(tconf)
+        try:
+            net = method.family.build(OmegaConf.create(conf["model"]))
+        except Exception as e:
+            e.add_note(f"while building the {role} of method {method.name} (its family's "
+                       "build(model_conf))")
+            raise
+        if not isinstance(net, torch.nn.Module) or not hasattr(net, "image_hw"):
+            raise Corri2pError(f"method {method.name}: {role}: build(model_conf) must give an "
+                               "nn.Module with image_hw (docs/ADDING_A_METHOD.md)")
+        networks[role] = (net, conf)
+    with tempfile.TemporaryDirectory() as d:
+        out = Path(d) / "contract.h5"
+        task = PredictTask(method, {}, out, options, networks=networks)
+        predict_group([task], test_file, device=device, max_pairs=1)
+        try:
+            score_predictions(read_predictions(out), test_file, 1)
+        except Corri2pError as e:
+            raise Corri2pError(f"method {method.name}: its predictions cannot be scored: "
+                               f"{e}") from e
+        with h5py.File(out, "r") as h:
+            return tuple(k for k in h if k != "pair_id")

@@ -5,9 +5,10 @@ a leaderboard folder (:mod:`corri2p.eval.results`), never from a method's code.
 ``write_leaderboards(folder)`` reads ``results.json``, ``per_pair/`` and ``run.json`` and
 writes every table, figure and index; under the suite's own ``leaderboards/`` it also rewrites
 the root index, the page (``leaderboards/index.html``, :mod:`.page`) and the README's results
-block (:mod:`.readme`). Labels, row keys and the paper's numbers of the zoo come from
-``corri2p/report/zoo.yaml``; rows of methods outside the zoo use their own label, and
-submitted rows are marked ``[submitted]``.
+block (:mod:`.readme`); any other folder gets a page of its own (``folder/index.html``).
+Labels, row keys and the paper's numbers of the zoo come from ``corri2p/report/zoo.yaml``;
+rows of methods outside the zoo use their own label, and submitted rows are marked
+``[submitted]``.
 """
 
 from __future__ import annotations
@@ -90,6 +91,10 @@ def write_leaderboards(folder: str | Path, examples: int = 3) -> list[Path]:
     written.append(_write_index(out, written, protocol, results, run, stale))
     if out.resolve().parent == leaderboards_dir().resolve():  # a folder of the suite's index
         publish(out.parent)
+    else:  # a folder of its own: its own page
+        from .page import write_folder_page
+
+        written.append(write_folder_page(out))
     return written
 
 
@@ -109,7 +114,9 @@ def publish(root: Path) -> list[Path]:
 def _write_index(out: Path, written: list[Path], protocol: dict[str, Any],
                  results: Sequence[MethodResult], run: dict[str, Any], stale: list[str]
                  ) -> Path:
-    names = {p.name for p in written}
+    # the figures written now, and the examples (Figs. 9, 10) kept from the run that could
+    # draw them (they need the test file, which a re-render elsewhere may lack)
+    names = {p.name for p in written} | {f for f in FIGURES if (out / f).is_file()}
     lines = [f"# Leaderboards: {protocol['dataset']} (profile `{protocol['profile']}`)", "",
              f"Protocol: perturbation {protocol['perturbation']}; image {protocol['image']}; "
              f"{protocol['points']} points per cloud. Methods: "

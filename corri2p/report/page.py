@@ -21,7 +21,7 @@ from .figures import FIGURES
 from .rows import rows_of
 from .tables import TABLES, build_tables, card
 
-__all__ = ["write_page", "PAGE"]
+__all__ = ["write_page", "write_folder_page", "PAGE"]
 
 PAGE = "index.html"
 
@@ -109,14 +109,17 @@ def _inline_md(text: str) -> str:
 
 
 def _folder_section(folder: Path, root: Path) -> str:
+    """One folder's section of the page ``root/index.html`` (``root`` the folder itself for
+    its own page: links relative to it)."""
     name = folder.name
+    href = "" if folder.resolve() == root.resolve() else f"{_e(name)}/"
     parts = [f'<h2 id="{_e(name)}">{_e(name)}</h2>']
     run = read_run(folder)
     entries = load_entries(folder)
     if not entries or not run.get("protocol"):
         parts.append('<p class="card">Made by an older version of the suite (no '
                      f'<code>results.json</code>): its tables as written, from '
-                     f'<a href="{_e(name)}/README.md">{_e(name)}/README.md</a>.</p>')
+                     f'<a href="{href}README.md">{href}README.md</a>.</p>')
         for tname, title in TABLES.items():
             csv = folder / f"{tname}.csv"
             if csv.is_file() and csv.stat().st_size > 1:  # an empty table is an empty file
@@ -150,7 +153,7 @@ def _folder_section(folder: Path, root: Path) -> str:
             parts += [f"<h3>{_e(TABLES[table.name])}</h3>",
                       _table_html(table.md, f"{name}-{table.name}", marks),
                       f'<p class="note">{_inline_md(table.note)} All columns: '
-                      f'<a href="{_e(name)}/{table.name}.csv">{table.name}.csv</a>.</p>']
+                      f'<a href="{href}{table.name}.csv">{table.name}.csv</a>.</p>']
     for fig, title in FIGURES.items():
         if (folder / fig).is_file():
             src = (folder / fig).relative_to(root).as_posix()
@@ -165,6 +168,17 @@ def write_page(root: str | Path) -> Path:
     root = Path(root)
     folders = [d for d in sorted(root.iterdir())
                if d.is_dir() and d.name != "perf" and (d / "README.md").is_file()]
+    return _write(root, folders)
+
+
+def write_folder_page(folder: str | Path) -> Path:
+    """Write ``folder/index.html``, the page of one leaderboard folder alone (a folder outside
+    the suite's ``leaderboards/``, whose page :func:`write_page` writes)."""
+    folder = Path(folder)
+    return _write(folder, [folder])
+
+
+def _write(root: Path, folders: list[Path]) -> Path:
     nav = " ".join(f'<a href="#{_e(d.name)}">{_e(d.name)}</a>' for d in folders)
     body = "\n".join(_folder_section(d, root) for d in folders)
     text = f"""<!DOCTYPE html>
