@@ -75,6 +75,7 @@ def test_file(tmp_path):
 
 @pytest.fixture(scope="module")
 def tiny_data(synth_kitti_root, tmp_path_factory):
+    """The tiny synthetic KITTI prepared at the cpu preset, once per test module."""
     out = tmp_path_factory.mktemp("extend-data") / "prep"
     kitti.prepare(synth_kitti_root, out, preset="kitti-cpu", workers=0)
     return out

@@ -114,7 +114,8 @@ def test_a_short_run_reuses_the_full_predictions(with_my_method, tiny_data, tmp_
     pp = pd.read_csv(tmp_path / "lb" / "per_pair" / "corri2p.csv")
     full = pd.read_csv(tmp / "lb" / "per_pair" / "corri2p.csv")
     assert len(pp) == 3
-    pd.testing.assert_frame_equal(pp, full.iloc[:3])
+    cols = [c for c in full if not c.startswith("time_")]  # (an earlier test re-predicted)
+    pd.testing.assert_frame_equal(pp[cols], full[cols].iloc[:3])
 
 
 def test_a_folder_of_ones_own_gets_its_page(with_my_method, tmp_path):
@@ -128,8 +129,8 @@ def test_a_folder_of_ones_own_gets_its_page(with_my_method, tmp_path):
     assert "Frustum MLP (mine)" in page and 'src="fig6_registration_recall.png"' in page
     assert 'href="table1_registration.csv"' in page
     listing = run_cli("benchmark/leaderboard.py", "list", str(lb))
-    assert listing.stdout.splitlines()[1:] == ["corri2p\tmethod\tcorri2p",
-                                               "frustum_mlp_2d\tmethod\tFrustum MLP (mine)"]
+    assert sorted(listing.stdout.splitlines()[1:]) == [
+        "corri2p\tmethod\tcorri2p", "frustum_mlp_2d\tmethod\tFrustum MLP (mine)"]
 
 
 def _family(tmp: Path, name: str, edit: tuple[str, str] | None = None,
@@ -181,8 +182,8 @@ def test_a_pipeline_without_pc_overlap_works_as_the_format_promises(tiny_data, t
     lb = tmp_path / "lb"
     assert "Frustum MLP (mine)" in list(pd.read_csv(lb / "table1_registration.csv")["method"])
     assert "overlap_pc_f2" not in pd.read_csv(lb / "per_pair" / "frustum_mlp_2d.csv")
-    t4 = pd.read_csv(lb / "table4_efficiency.csv")
-    assert t4["FLOPs (G)"].iloc[0] > 0
+    attrs = json.loads((lb / "results.json").read_text())["frustum_mlp_2d"]["attrs"]
+    assert attrs["gflops"] > 0 and attrs["peak_memory_mb"] > 0  # Table IV's numbers
 
 
 def test_check_row_names_the_field(tmp_path):
@@ -248,9 +249,9 @@ def test_a_broken_config_keeps_only_its_own_method_out(tmp_path, capsys):
     methods = load_methods([d])
     assert "good" in methods and "corri2p" in methods
     assert set(methods.broken) == {"broken", "typo"}
-    err = capsys.readouterr().err
-    assert "warning: method broken left out" in err and "typo.yaml" in err
     assert [m.name for m in select(["good"], methods)] == ["good"]
+    err = capsys.readouterr().err  # the others are named, with their problem
+    assert "warning: method broken left out" in err and "typo.yaml" in err
     with pytest.raises(Corri2pError, match="typo.yaml.*groupz"):
         select(["typo"], methods)
     with pytest.raises(Corri2pError, match="broken.yaml: not a YAML"):

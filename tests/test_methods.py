@@ -32,12 +32,9 @@ VARIANTS = [(n, p) for n, m in ZOO.items() for p in m.conf.protocols]  # (name, 
 
 
 @pytest.fixture(scope="module")
-def data(synth_kitti_root, tmp_path_factory):
-    from corri2p.data import kitti
-
-    out = tmp_path_factory.mktemp("zoo") / "prepared"
-    kitti.prepare(synth_kitti_root, out, preset="kitti-cpu", workers=0)
-    return out
+def data(tiny_data):
+    """The tiny synthetic KITTI prepared at the cpu preset (conftest)."""
+    return tiny_data
 
 
 @pytest.fixture(scope="module")

@@ -306,9 +306,9 @@ def load_methods(extra_dirs: Iterable[str | Path] = (), check_training: bool = T
                  strict: bool = False) -> Methods:
     """Every method of the zoo and of ``extra_dirs`` (and ``$CORRI2P_METHOD_PATH``), by name;
     the zoo first, each folder's in name order. Two configs of one name raise. A config of
-    ``extra_dirs`` that fails to load is left out with a warning naming it and the problem,
-    its error kept in ``.broken`` (:func:`select` raises it when the method is asked for by
-    name); with ``strict``, or for a config of the zoo, it raises.
+    ``extra_dirs`` that fails to load is left out, its error kept in ``.broken``
+    (:func:`select` raises it when the method is asked for by name, and warns of it
+    otherwise); with ``strict``, or for a config of the zoo, it raises.
     ``check_training``: as :func:`load_method` (False: listing only)."""
     out = Methods()
     zoo = zoo_dir().resolve()
@@ -326,7 +326,6 @@ def load_methods(extra_dirs: Iterable[str | Path] = (), check_training: bool = T
                 if strict or d.resolve() == zoo:
                     raise
                 out.broken[path.stem] = str(e)
-                print(f"warning: method {path.stem} left out: {e}", file=sys.stderr)
     return out
 
 
@@ -367,6 +366,8 @@ def select(names_or_groups: Iterable[str], methods: dict[str, Method]) -> list[M
                 out.setdefault(m.name, m)
     if not out:
         raise Corri2pError("no method selected")
+    for name, err in getattr(methods, "broken", {}).items():  # not asked for by name
+        print(f"warning: method {name} left out: {err}", file=sys.stderr)
     return list(out.values())
 
 

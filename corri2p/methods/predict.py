@@ -207,7 +207,7 @@ def _numpy_out(out: dict, b: int = 0, keys: tuple[str, ...] | None = None
                ) -> dict[str, np.ndarray]:
     """Item ``b`` of the tensor outputs (or of those named ``keys``) as numpy copies
     (pipelines sharing a forward pass cannot change each other's outputs)."""
-    return {k: np.array(v[b].float().cpu().numpy()) for k, v in out.items()
+    return {k: np.array(v[b].detach().float().cpu().numpy()) for k, v in out.items()
             if torch.is_tensor(v) and (keys is None or k in keys)}
 
 
