@@ -70,12 +70,11 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> Path | None:
     args = parser().parse_args(argv)
     if args.list_methods:
-        from corri2p.methods import describe_methods, load_methods
-        from corri2p.report import zoo_display
+        from corri2p.methods.config import describe_methods, read_configs
+        from corri2p.report.rows import zoo_display
 
         labels = {k: v.get("label", k) for k, v in zoo_display().items()}
-        print(describe_methods(load_methods(args.method_dir, check_training=False),
-                               labels=labels))
+        print(describe_methods(read_configs(args.method_dir), labels=labels))
         return None
     from corri2p.bench.harness import build_bench_conf
     from corri2p.report import run_and_report

@@ -36,7 +36,7 @@ def test_own_method_reaches_table1(with_my_method):
     listing = run_cli("benchmark/run.py", "--method-dir", str(tmp / "mymethods"),
                    "--list-methods")
     assert listing.returncode == 0 and "frustum_mlp_2d" in listing.stdout
-    assert "frustum_mlp / frustum" in listing.stdout
+    assert "frustum_mlp / default pipeline" in listing.stdout
 
 
 def test_own_method_typo_fails_before_training(with_my_method, tiny_data):

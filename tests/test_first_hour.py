@@ -258,17 +258,27 @@ def test_a_broken_config_keeps_only_its_own_method_out(tmp_path, capsys):
         load_methods([d], strict=True)
 
 
-def test_the_method_listing_is_short_labelled_and_fast():
-    import time
+def test_the_method_listing_is_short_labelled_and_light():
+    import subprocess
+    import sys
 
-    t0 = time.perf_counter()
     proc = run_cli("benchmark/run.py", "--list-methods")
     assert proc.returncode == 0
     lines = proc.stdout.splitlines()
     assert max(map(len, lines)) <= 100
     assert "corri2p: CorrI2P" in lines and "grid_cls_epnp: Grid Cls. + EPnP" in lines
     assert any(line.strip().startswith("options:") for line in lines)
-    assert time.perf_counter() - t0 < 30  # not the training configs of every profile
+    # it reads the configs only: no family, no torch, no training config of every profile
+    code = ("import runpy, sys; sys.argv = ['run.py', '--list-methods']\n"
+            "try:\n    runpy.run_path('benchmark/run.py', run_name='__main__')\n"
+            "except SystemExit:\n    pass\nprint('torch' in sys.modules, file=sys.stderr)")
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True,
+                         text=True)
+    assert out.stderr.strip().splitlines()[-1] == "False", out.stderr[-2000:]
+    from corri2p.methods import config
+    from corri2p.train.conf import PROFILES
+
+    assert config.PROFILES == PROFILES  # the listing's copy, which imports no torch
 
 
 def test_keep_timings_only_when_the_results_are_the_same():

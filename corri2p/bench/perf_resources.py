@@ -80,7 +80,20 @@ def measure_step(family_name: str, profile: str, batch_size: int, steps: int = 1
             # model.pt holds the weights; checkpoint.pt the weights and Adam's two moments
             "checkpoint_pt_mib": 3 * sum(p.numel() * p.element_size()
                                          for p in model.parameters()) / 2**20,
-            "threads": torch.get_num_threads(), "estimated": False}
+            "threads": torch.get_num_threads(), "cpu": cpu_name(), "estimated": False}
+
+
+def cpu_name() -> str:
+    """The CPU's model name (``/proc/cpuinfo``; the platform's processor elsewhere)."""
+    import platform
+
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return " ".join(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
 
 
 def estimate(rows: list[dict[str, Any]], batches: tuple[int, ...] = ESTIMATED
@@ -133,8 +146,8 @@ def resources_block(steps: pd.DataFrame, data: pd.DataFrame) -> str:
              "Memory of one training step (weights + the peak of the tensors of forward, "
              "backward and the Adam update; batches 8 and 24 estimated linearly from the "
              "measured 1 and 2; on a GPU add the CUDA context, about 0.5 GB, and the "
-             "allocator's slack) and its time on this machine's CPU "
-             f"({int(steps['threads'].iloc[0])} thread(s)):", "",
+             f"allocator's slack) and its time on a CPU ({steps['cpu'].iloc[0]}, "
+             f"{int(steps['threads'].iloc[0])} threads):", "",
              "| network | profile | params (M) | model.pt / checkpoint.pt | batch 1 | batch 2 | "
              "batch 8 (est.) | batch 24 (est.) |", "|---|---|---|---|---|---|---|---|"]
     for (net, profile), g in steps.groupby(["network", "profile"], sort=False):

@@ -19,15 +19,26 @@ from .config import (
     load_method,
     load_methods,
     method_dirs,
+    read_configs,
     select,
     zoo_dir,
 )
 from .family import PROTOCOLS, Family, Pipeline, ProtocolLayer
 from .networks import network_train_conf
-from .predict import PredictTask, load_network, predict, predict_group
 
 __all__ = ["GROUPS", "PROTOCOLS", "Family", "Pipeline", "ProtocolLayer", "Method", "MethodConf",
            "NetworkConf",
            "load_family", "load_method", "load_methods", "method_dirs", "zoo_dir", "select",
-           "describe_methods", "network_train_conf", "predict", "predict_group", "PredictTask",
-           "load_network"]
+           "describe_methods", "read_configs", "network_train_conf", "predict", "predict_group",
+           "PredictTask", "load_network"]
+
+# pass one (torch) is imported when first used, so that listing the methods imports no torch
+_PREDICT = ("PredictTask", "load_network", "predict", "predict_group")
+
+
+def __getattr__(name: str):
+    if name in _PREDICT:
+        from . import predict as _predict
+
+        return getattr(_predict, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -53,12 +53,14 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from ..conf import above, at_least, between, build_conf, check_bounds
 from ..errors import Corri2pError
-from ..train.conf import PROFILES, build_train_conf
 from .family import DEFAULT_PROTOCOL, PROTOCOLS, Family
 
 __all__ = ["GROUPS", "BUILTIN_FAMILIES", "NetworkConf", "MethodConf", "Method", "zoo_dir",
            "method_dirs", "load_family", "load_method", "load_methods", "select",
-           "describe_methods", "network_train_conf", "data_image_hw"]
+           "describe_methods", "read_configs", "network_train_conf", "data_image_hw"]
+
+# the training profiles (corri2p.train.conf.PROFILES, which imports torch: checked in its tests)
+PROFILES = ("paper", "cpu")
 
 GROUPS = ("table1", "table2", "table3", "table4", "table5", "fig7", "ablations", "reference",
           "all")
@@ -113,6 +115,10 @@ class Method:
     def config_name(self) -> str:
         """The config's name (the file's stem), whatever the protocol."""
         return self.path.stem
+
+    @property
+    def family_name(self) -> str:
+        return self.family.name
 
     def under(self, protocol: str) -> Method:
         """This method under ``protocol``: named ``<name>@<protocol>`` unless ``corrected``."""
@@ -371,6 +377,56 @@ def select(names_or_groups: Iterable[str], methods: dict[str, Method]) -> list[M
     return list(out.values())
 
 
+@dataclass(frozen=True)
+class ListedConfig:
+    """A method config as :func:`read_configs` reads it for a listing: checked against
+    :class:`MethodConf`, its family not imported (so its default pipeline is not known)."""
+
+    conf: DictConfig
+    path: Path
+
+    @property
+    def config_name(self) -> str:
+        return self.path.stem
+
+    @property
+    def family_name(self) -> str:
+        return self.conf.family
+
+    @property
+    def pipeline(self) -> str:
+        return self.conf.pipeline or "default pipeline"
+
+    @property
+    def groups(self) -> tuple[str, ...]:
+        return tuple(self.conf.groups)
+
+    def networks(self) -> dict[str, Any]:
+        out = {"network": self.conf.network}
+        if self.conf.score_network is not None:
+            out["score_network"] = self.conf.score_network
+        return out
+
+    def network_name(self, role: str = "network") -> str:
+        return self.networks()[role].name or self.conf.family
+
+
+def read_configs(extra_dirs: Iterable[str | Path] = ()) -> Methods:
+    """Every method config of :func:`method_dirs`, by name, read for a listing (a
+    :class:`ListedConfig` each; in seconds: no family is imported, no option or training
+    config checked, which :func:`load_methods` does); a config that does not read is in
+    ``.broken``."""
+    out = Methods()
+    for d in method_dirs(extra_dirs):
+        for path in sorted(d.glob("*.yaml")):
+            try:
+                conf = build_conf(MethodConf, OmegaConf.load(path), struct=False)
+                out.setdefault(path.stem, ListedConfig(conf, path))
+            except Exception as e:  # yaml and omegaconf errors of several types
+                out.broken[path.stem] = f"{path}: {str(e).splitlines()[0]}"
+    return out
+
+
 def describe_methods(methods: dict[str, Method], width: int = 100,
                      labels: Mapping[str, str] | None = None) -> str:
     """Every method, one block each, at most ``width`` characters a line: its name and
@@ -386,7 +442,7 @@ def describe_methods(methods: dict[str, Method], width: int = 100,
         opts = ", ".join(f"{k}={v}" for k, v in dict(m.conf.options).items()) or "defaults"
         label = m.conf.label or (labels or {}).get(m.config_name) or m.config_name
         lines.append(f"{m.config_name}: {label}")
-        fields = [("method", f"{m.family.name} / {m.pipeline}; network {nets}"),
+        fields = [("method", f"{m.family_name} / {m.pipeline}; network {nets}"),
                   ("options", opts),
                   ("runs in", f"groups {' '.join(m.groups) or '-'}; protocols "
                               f"{' '.join(m.conf.protocols)}")]
@@ -429,6 +485,8 @@ def network_train_conf(method: Method, profile: str, data_dir: str = "",
                       overrides], sort_keys=True, default=str)
     if key not in _TRAIN_CONFS:
         where = f"method {method.name} ({method.path}): {role} {method.network_name(role)}"
+        from ..train.conf import build_train_conf
+
         tconf = build_train_conf(method.family, profile, *layers, overrides=overrides,
                                  where=where)
         check_bounds(tconf, TRAIN_BOUNDS, f"{where}: ")
