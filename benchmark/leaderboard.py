@@ -46,9 +46,6 @@ def main(argv: list[str] | None = None) -> list[str]:
             raise Corri2pError("remove: name the rows to remove (benchmark/leaderboard.py list "
                                f"{args.folder} lists them)")
         removed = remove_entries(args.folder, args.names)
-        if not load_entries(args.folder):
-            print(f"removed {', '.join(removed)}; {args.folder} has no rows left")
-            return removed
         write_leaderboards(args.folder)
         print(f"removed {', '.join(removed)} from {args.folder}; tables and page rewritten")
         return removed

@@ -70,7 +70,7 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> Path | None:
     args = parser().parse_args(argv)
     if args.list_methods:
-        from corri2p.methods.config import describe_methods, read_configs
+        from corri2p.catalog import describe_methods, read_configs
         from corri2p.report.rows import zoo_display
 
         labels = {k: v.get("label", k) for k, v in zoo_display().items()}

@@ -72,7 +72,13 @@ def main(argv: list[str] | None = None) -> Path:
         confs = {r: network_train_conf(method, args.profile, args.data, role=r)
                  for r in method.networks()}
         confs[args.role] = conf
-        check_contract(method, confs, test_file)
+        import torch
+
+        device = conf.device if conf.device != "auto" else (
+            "cuda" if torch.cuda.is_available() else "cpu")
+        # the row checked, not scored: a network trained here may see another crop than the
+        # test file's (a run of benchmark/run.py scores it, and checks that too)
+        check_contract(method, confs, test_file, device=device, score=False)
     run_dir = train(conf, method.family)
     print(run_dir)
     return run_dir

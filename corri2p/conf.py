@@ -51,7 +51,7 @@ def build_conf(
             conf = OmegaConf.merge(conf, OmegaConf.from_dotlist(overrides))
     except Exception as e:  # omegaconf raises several error types for bad keys and values
         key = getattr(e, "full_key", None)
-        msg = str(getattr(e, "msg", "") or e).splitlines()[0]
+        msg = (str(getattr(e, "msg", "") or e).splitlines() or [type(e).__name__])[0]
         where = f"{key}: " if key and not msg.startswith(f"Key '{key}'") else ""
         raise Corri2pError(f"bad configuration: {where}{msg}") from e
     OmegaConf.set_readonly(conf, True)

@@ -44,7 +44,7 @@ def test_a_run_of_some_methods_adds_to_the_leaderboard(with_my_method, tiny_data
     # the documented add-a-method command, into a folder that already holds other rows
     proc = _run_methods(tmp, lb, tiny_data, "frustum_mlp_2d")
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "kept 1 rows of earlier runs" in proc.stderr
+    assert "kept 1 other rows" in proc.stderr
     after = _accuracy_files(lb)
     assert after["per_pair/corri2p.csv"] == before["per_pair/corri2p.csv"]
     assert set(after) == set(before)  # nothing deleted
@@ -71,6 +71,17 @@ def test_a_run_of_some_methods_adds_to_the_leaderboard(with_my_method, tiny_data
     assert json.loads((lb / "run.json").read_text())["methods"] == ["frustum_mlp_2d"]
     bad = run_cli("benchmark/leaderboard.py", "remove", str(lb), "corri2p_")
     assert bad.returncode == 2 and "no row 'corri2p_'" in bad.stderr
+    last = run_cli("benchmark/leaderboard.py", "remove", str(lb), "frustum_mlp_2d")
+    assert last.returncode == 2 and "would leave no row" in last.stderr
+
+    # a submission scored on every pair cannot share the tables with a run on the first 3
+    from test_extend import _plain_h5py_predictions
+
+    mine = _plain_h5py_predictions(tiny_data / "test.h5", tmp_path / "mine.h5")
+    assert run_cli("benchmark/evaluate.py", "--predictions", str(mine), "--data",
+                   str(tiny_data), "--submit", str(lb), "--name", "Mine").returncode == 0
+    refused = _run_methods(tmp, lb, tiny_data, "frustum_mlp_2d", extra=("max_test_pairs=3",))
+    assert refused.returncode == 2 and "mine" in refused.stderr
 
     # replace=true: a run that removes the others on purpose
     shutil.rmtree(lb)
@@ -111,6 +122,8 @@ def test_a_short_run_reuses_the_full_predictions(with_my_method, tiny_data, tmp_
                         extra=("max_test_pairs=3",))
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert sorted(p.name for p in methods.iterdir()) == folders  # nothing predicted again
+    for summary in methods.glob("*/summary.json"):  # the full runs' summaries stay theirs
+        assert json.loads(summary.read_text())["n_pairs"] == 6
     pp = pd.read_csv(tmp_path / "lb" / "per_pair" / "corri2p.csv")
     full = pd.read_csv(tmp / "lb" / "per_pair" / "corri2p.csv")
     assert len(pp) == 3
@@ -208,6 +221,12 @@ def test_check_row_names_the_field(tmp_path):
             check_row(row, 5, first, "m")
     with pytest.raises(Corri2pError, match="declared by its pipeline"):
         check_row(good, 5, None, "m", declared=("valid",))
+    with pytest.raises(Corri2pError) as e:  # an array where a scalar belongs: one line
+        check_row({**good, "num_corr": np.arange(40)}, 5, None, "m")
+    assert "\n" not in str(e.value) and "shape (40,) of int64" in str(e.value)
+    with pytest.raises(Corri2pError, match="field 'corr_point_index'"):  # indices are integers
+        check_row({**good, "corr_point_index": np.zeros(0), "corr_uv": np.zeros((0, 2))}, 5,
+                  None, "m")
 
 
 def test_bad_values_fail_in_one_line_naming_the_key(tmp_path):
@@ -223,6 +242,11 @@ def test_bad_values_fail_in_one_line_naming_the_key(tmp_path):
             build_bench_conf("default", [override])
         assert "\n" not in str(e.value)
     assert build_bench_conf("default", ["max_test_pairs=8"]).max_test_pairs == 8
+    assert build_bench_conf("default", ["workers=0"]).workers == 0  # in this process
+    from corri2p.bench.harness import plan_benchmark
+
+    with pytest.raises(Corri2pError, match="timings: 'updte' is not one of keep, update"):
+        plan_benchmark(build_bench_conf("default", ["timings=updte"]))
     with pytest.raises(Corri2pError, match="resize: 1.5 is out of range"):
         load_preset("kitti-cpu", ["resize=1.5"])
     zoo = load_methods()
@@ -318,3 +342,25 @@ def test_the_resources_block_is_current_and_measured():
     assert paper["memory_mib"].is_monotonic_increasing
     row = measure_step("deepi2p", "cpu", 1, steps=0)
     assert row["memory_mib"] > row["weights_mib"] > 0 and row["cpu_step_s"] > 0
+
+
+def test_merge_runs_keeps_what_the_kept_rows_used():
+    from corri2p.bench.harness import merge_runs
+    from corri2p.eval.results import Entry
+    from corri2p.eval.score import Scores
+
+    kept = [Entry("b", "B", "method", (), "t", Scores(pd.DataFrame(), {}),
+                  info={"networks": {"network": "netb-22"}})]
+    prev = {"methods": ["a", "b"], "network_train_seconds": {"neta-11": 1.0, "netb-22": 2.0},
+            "networks_from_zoo": ["zoo/x/neta-11", "zoo/x/netb-22"],
+            "net_overrides": {"neta": {"epochs": 9}, "netb": {"epochs": 3}},
+            "method_overrides": {"a": {"solver": "x"}, "b": {"solver": "y"}}}
+    run = {"methods": ["a"], "network_train_seconds": {"neta-33": 4.0},
+           "networks_from_zoo": [], "net_overrides": {}, "method_overrides": {}}
+    out = merge_runs(prev, run, kept)
+    assert out["methods"] == ["a", "b"]  # the order of before
+    assert out["network_train_seconds"] == {"netb-22": 2.0, "neta-33": 4.0}
+    assert out["networks_from_zoo"] == ["zoo/x/netb-22"]
+    # a's earlier overrides are not this run's (it ran a without them); b's stay
+    assert out["net_overrides"] == {"netb": {"epochs": 3}}
+    assert out["method_overrides"] == {"b": {"solver": "y"}}

@@ -104,7 +104,7 @@ class BenchConf:
 
 
 # the numeric keys of BenchConf and the values they may take
-BENCH_BOUNDS = {"seed": at_least(0), "workers": at_least(1), "threads": at_least(0),
+BENCH_BOUNDS = {"seed": at_least(0), "workers": at_least(0), "threads": at_least(0),
                 "jobs": at_least(1), "max_test_pairs": at_least(0)}
 
 
@@ -308,6 +308,8 @@ def plan_benchmark(conf: DictConfig) -> _Plan:
     if bad or not conf.protocols:
         raise Corri2pError(f"protocols: unknown protocol {bad[0]!r}; known: "
                            f"{', '.join(PROTOCOLS)}" if bad else "protocols: empty")
+    if conf.timings not in TIMING_MODES:
+        raise Corri2pError(f"timings: {conf.timings!r} is not one of {', '.join(TIMING_MODES)}")
     if conf.networks not in NETWORK_SOURCES:
         raise Corri2pError(f"networks: {conf.networks!r} is not one of "
                            f"{', '.join(NETWORK_SOURCES)}")
@@ -392,7 +394,7 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
     fingerprint = _data_fingerprint(data)
     lb = Path(conf.leaderboards) if conf.leaderboards else leaderboards_dir() / conf.dataset
     test_set = test_set_fingerprint(test_file)
-    others = other_rows(lb, {m.name for m in plan.methods}, test_set, conf)
+    others, dropped = other_rows(lb, {m.name for m in plan.methods}, test_set, conf)
 
     # resolve every cache key first, so the progress bar knows the work ahead; networks with
     # the same training identity (e.g. a density variant equal to CorrI2P) share one run
@@ -429,6 +431,7 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
             if d not in from_zoo:
                 zoo.tell(labels[d], d, d in retrained)
     methods: dict[str, tuple[Any, Path]] = {}
+    reused_full: set[str] = set()  # methods scored on the first n pairs of a full run's file
     for m in plan.methods:
         what = {"family": m.family.name, "pipeline": m.pipeline,
                 "options": plan.options[m.name], "code": _family_code(m),
@@ -442,6 +445,7 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
             full = out_root / "methods" / f"{m.name}-{conf_hash({**what, 'max_pairs': 0})}"
             if checksum_matches(full / "predictions.h5"):
                 mdir = full
+                reused_full.add(m.name)
         methods[m.name] = (m, mdir)
 
     stages += [_Stage("predict", n) for n, (m, d) in methods.items()
@@ -499,10 +503,11 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
         bar.set_description(f"score {name}")
         pred_path = mdir / "predictions.h5"
         pred = read_predictions(pred_path)
-        if conf.max_test_pairs and len(pred.pair_id) > conf.max_test_pairs:  # a full file
+        if name in reused_full:  # a full run's file: its first n pairs
             pred = restrict(pred, first_ids)
         scores = score_predictions(pred, test_file, conf.max_test_pairs or None)
-        (mdir / "summary.json").write_text(jsonio.dumps(scores.summary, indent=2))
+        if name not in reused_full:  # (the full run's summary.json stays its own)
+            (mdir / "summary.json").write_text(jsonio.dumps(scores.summary, indent=2))
         attrs = {k: v for k, v in pred.attrs.items()
                  if isinstance(v, (str, int, float, bool)) and k not in MACHINE_ATTRS}
         info = {"evaluation": m.protocol,
@@ -526,7 +531,7 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
         if e.source == "submission" and e.name in names:
             print(f"{lb}: submission {e.name!r} is replaced by the method of that name this run "
                   "ran (its record stays in submissions.json)", file=sys.stderr)
-    merged = merge_entries(old, entries, replace=bool(conf.replace))
+    merged = merge_entries(old, entries, drop=set(dropped))
     save_entries(lb, merged)
     used = {m.network_name(r) for m in plan.methods for r in m.networks()}
     run = {
@@ -544,12 +549,12 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
                              if k in methods or k in {m.config_name for m in plan.methods}},
         "skipped_frames": {"count": len(skipped), "frames": skipped},
     }
-    write_run(lb, merge_runs(read_run(lb), run, others))
+    write_run(lb, merge_runs(read_run(lb), run, [e for e in merged if e.name in others]))
     seconds_taken = round(time.perf_counter() - t0, 1)
     _log_run(out_root, {"leaderboards": _relative(lb), "methods": run["methods"],
                         "seconds": seconds_taken, "test_set": test_set})
     print(f"benchmark: {len(entries)} rows in {seconds_taken} s"
-          + (f"; kept {len(others)} rows of earlier runs in {lb}" if others else ""),
+          + (f"; kept {len(others)} other rows in {lb}" if others else ""),
           file=sys.stderr)
     bar.update(1)
     bar.close()
@@ -572,52 +577,76 @@ def check_contracts(methods: list[Any], train_confs: dict[str, dict[str, Any]], 
           f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
 
 
-def other_rows(lb: Path, names: set[str], test_set: str, conf: DictConfig) -> list[str]:
-    """The method rows of the leaderboard folder ``lb`` that a run of the methods ``names``
-    keeps (those it does not run), checked before any work: rows of another test set, of
-    another ``max_test_pairs`` or profile cannot share the tables with this run's, so such a
-    run is refused unless ``replace`` (which removes them, saying so)."""
+def other_rows(lb: Path, names: set[str], test_set: str, conf: DictConfig
+               ) -> tuple[list[str], list[str]]:
+    """The rows of the leaderboard folder ``lb`` that a run of the methods ``names`` does not
+    give: those it keeps, and those it removes; checked before any network trains or method
+    predicts. Method rows of another test set, and any row (submissions too) of another
+    ``max_test_pairs`` or profile, cannot share the tables with this run's rows, so such a run
+    is refused unless ``replace`` (which removes every other method row and the submissions
+    that cannot stay, saying so). Submissions of another test set stay: the tables leave them
+    out, saying so."""
     from ..eval.results import load_entries, read_run
 
     if not (lb / "results.json").is_file():
-        return []
-    others = [e for e in load_entries(lb) if e.source == "method" and e.name not in names]
+        return [], []
+    others = [e for e in load_entries(lb) if e.name not in names]
     if not others:
-        return []
-    if conf.replace:
-        print(f"{lb}: replace=true: removing the rows of {len(others)} methods this run does "
-              f"not run ({', '.join(e.name for e in others)})", file=sys.stderr)
-        return []
+        return [], []
     run = read_run(lb)
     why = ""
-    if any(e.test_set != test_set for e in others):
+    before = int(run.get("max_test_pairs") or 0)
+    if any(e.test_set != test_set for e in others if e.source == "method"):
         why = "another test set"
-    elif int(run.get("max_test_pairs") or 0) != int(conf.max_test_pairs):
-        why = f"max_test_pairs={int(run.get('max_test_pairs') or 0)}"
+    elif before != int(conf.max_test_pairs):
+        why = f"max_test_pairs={before}"
     elif run.get("profile", conf.profile) != conf.profile:
         why = f"profile {run.get('profile')}"
+    if conf.replace:
+        drop = [e.name for e in others if e.source == "method"
+                or (why and why != "another test set")]
+        if drop:
+            print(f"{lb}: replace=true: removing {len(drop)} rows this run does not give "
+                  f"({', '.join(drop)})", file=sys.stderr)
+        return [e.name for e in others if e.name not in drop], drop
     if why:
+        shown = [e.name for e in others]
         raise Corri2pError(
-            f"{lb}: holds the rows of {len(others)} other methods scored on {why} "
-            f"({', '.join(e.name for e in others[:4])}{', ...' if len(others) > 4 else ''}); "
+            f"{lb}: holds {len(others)} other rows scored on {why} "
+            f"({', '.join(shown[:4])}{', ...' if len(shown) > 4 else ''}); "
             "this run's rows cannot share their tables: write elsewhere (--leaderboards DIR), "
             "or pass replace=true to remove them")
-    return [e.name for e in others]
+    return [e.name for e in others], []
 
 
-def merge_runs(prev: dict[str, Any], run: dict[str, Any], others: list[str]) -> dict[str, Any]:
-    """``run.json`` of a folder whose rows are this ``run``'s and the ``others`` kept from
-    earlier runs (``prev``): their methods, networks and overrides joined to this run's."""
-    if not others or not prev:
+def merge_runs(prev: dict[str, Any], run: dict[str, Any], kept: list[Any]) -> dict[str, Any]:
+    """``run.json`` of a folder whose rows are this ``run``'s and the ``kept`` entries of
+    earlier runs (``prev`` their run): the methods in ``prev``'s order then this run's new
+    ones, and of the networks and overrides those of ``prev`` that a kept method row used,
+    with this run's over them."""
+    if not kept or not prev:
         return run
+    names = {e.name for e in kept if e.source == "method"}
+    nets = {d for e in kept if e.source == "method" for d in e.info.get("networks", {}).values()}
+    configs = {n.partition("@")[0] for n in names}
     out = dict(run)
-    out["methods"] = [m for m in prev.get("methods", []) if m in others] + run["methods"]
-    out["network_train_seconds"] = {**(prev.get("network_train_seconds") or {}),
-                                    **run["network_train_seconds"]}
-    out["networks_from_zoo"] = sorted({*(prev.get("networks_from_zoo") or []),
-                                       *run["networks_from_zoo"]})
-    for key in ("net_overrides", "method_overrides"):
-        out[key] = {**(prev.get(key) or {}), **run[key]}
+    before = [m for m in prev.get("methods", []) if m in names or m in run["methods"]]
+    out["methods"] = before + [m for m in run["methods"] if m not in before]
+    out["network_train_seconds"] = {
+        **{d: v for d, v in (prev.get("network_train_seconds") or {}).items() if d in nets},
+        **run["network_train_seconds"]}
+    out["networks_from_zoo"] = sorted(
+        {*(d for d in prev.get("networks_from_zoo") or [] if Path(d).name in nets),
+         *run["networks_from_zoo"]})
+    net_names = {d.rsplit("-", 1)[0] for d in nets}
+    out["net_overrides"] = {**{k: v for k, v in (prev.get("net_overrides") or {}).items()
+                               if k in net_names and k not in run["net_overrides"]},
+                            **run["net_overrides"]}
+    out["method_overrides"] = {
+        **{k: v for k, v in (prev.get("method_overrides") or {}).items()
+           if (k in names or k in configs) and k.partition("@")[0] not in
+           {m.partition("@")[0] for m in run["methods"]}},
+        **run["method_overrides"]}
     return out
 
 
@@ -626,8 +655,6 @@ def _kept_timings(entries: list[Any], old: list[Any], timings: str) -> list[Any]
     (``timings=keep``; :func:`corri2p.eval.results.keep_timings`)."""
     from ..eval.results import keep_timings
 
-    if timings not in TIMING_MODES:
-        raise Corri2pError(f"timings: {timings!r} is not one of {', '.join(TIMING_MODES)}")
     if timings == "update":
         return entries
     before = {e.name: e for e in old if e.source == "method"}

@@ -47,8 +47,10 @@ SUBMISSIONS = "submissions.json"
 RUN = "run.json"
 # predictions-file attributes that name paths of one machine: not kept in results.json
 MACHINE_ATTRS = ("test_file", "runs")
-# the measured times of an entry: per-pair columns and summary keys of the same names
+# the measured times of an entry: per-pair columns and summary keys of the same names; and
+# its measured attributes (Table IV's memory and the device it was measured on)
 TIMINGS = ("time_net_s", "time_solver_s")
+MEASURED_ATTRS = ("peak_memory_mb", "device")
 
 
 @dataclass
@@ -100,7 +102,8 @@ def _results_text(e: Entry) -> tuple[str, str]:
     (6 significant digits) and the summary, curves and attributes (JSON)."""
     table = e.scores.per_pair.drop(columns=[c for c in TIMINGS if c in e.scores.per_pair])
     rest = {"summary": {k: v for k, v in e.scores.summary.items() if k not in TIMINGS},
-            "curves": _curves_to_json(e.scores.curves), "attrs": e.attrs,
+            "curves": _curves_to_json(e.scores.curves),
+            "attrs": {k: v for k, v in e.attrs.items() if k not in MEASURED_ATTRS},
             "groups": list(e.groups), "test_set": e.test_set}
     return (table.to_csv(index=False, float_format="%.6g"),
             jsonio.dumps(rest, sort_keys=True))
@@ -112,8 +115,9 @@ def same_results(a: Entry, b: Entry) -> bool:
 
 
 def keep_timings(new: Entry, old: Entry) -> Entry | None:
-    """``new`` with the timings of ``old`` (per pair and in the summary) when their results
-    are the same (:func:`same_results`), else None."""
+    """``new`` with the timings of ``old`` (per pair and in the summary) and its measured
+    attributes (:data:`MEASURED_ATTRS`) when their results are the same
+    (:func:`same_results`), else None."""
     if not same_results(new, old):
         return None
     per_pair = new.scores.per_pair.copy()
@@ -126,17 +130,19 @@ def keep_timings(new: Entry, old: Entry) -> Entry | None:
             summary[k] = old.scores.summary[k]
     from dataclasses import replace
 
-    return replace(new, scores=Scores(per_pair, summary, new.scores.curves))
+    attrs = {**new.attrs, **{k: old.attrs[k] for k in MEASURED_ATTRS if k in old.attrs}}
+    return replace(new, scores=Scores(per_pair, summary, new.scores.curves), attrs=attrs)
 
 
-def merge_entries(old: list[Entry], new: list[Entry], replace: bool = False) -> list[Entry]:
+def merge_entries(old: list[Entry], new: list[Entry], drop: set[str] = frozenset()
+                  ) -> list[Entry]:
     """The entries of a folder after a harness run gave ``new``: each old entry of a name in
-    ``new`` replaced in its place, the others kept (with ``replace``, only the submissions),
-    the new names after them in their order. A submission of a name the run gave is replaced
-    by the run's method."""
+    ``new`` replaced in its place, the others kept but those named in ``drop``, the new names
+    after them in their order. A submission of a name the run gave is replaced by the run's
+    method."""
     by_name = {e.name: e for e in new}
     out = [by_name.pop(e.name) if e.name in by_name else e for e in old
-           if e.name in by_name or not replace or e.source == "submission"]
+           if e.name in by_name or e.name not in drop]
     return out + list(by_name.values())
 
 
@@ -154,6 +160,9 @@ def remove_entries(folder: str | Path, names: list[str]) -> list[str]:
 
         raise Corri2pError(f"{folder}: no row {unknown[0]!r}{did_you_mean(unknown[0], have)}; "
                            f"its rows: {', '.join(have) or 'none'}")
+    if not set(have) - set(names):
+        raise Corri2pError(f"{folder}: removing {', '.join(names)} would leave no row; delete "
+                           "the folder instead")
     save_entries(folder, [e for e in entries if e.name not in names])
     run = read_run(folder)
     if run.get("methods"):

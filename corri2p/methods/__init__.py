@@ -1,6 +1,7 @@
 """Methods: a family module (network, loss, validation, pipelines) per kind of method and one
 YAML config per method, discovered by name (:mod:`.config`); the training config of a method's
-network (:mod:`.networks`); pass one (:mod:`.predict`).
+network (:mod:`.networks`); pass one (:mod:`.predict`). The configs as files and their listing
+are :mod:`corri2p.catalog` (no torch).
 
 >>> from corri2p.methods import load_methods, select  # doctest: +SKIP
 >>> [m.name for m in select(["table1"], load_methods())]  # doctest: +SKIP
@@ -25,20 +26,10 @@ from .config import (
 )
 from .family import PROTOCOLS, Family, Pipeline, ProtocolLayer
 from .networks import network_train_conf
+from .predict import PredictTask, load_network, predict, predict_group
 
 __all__ = ["GROUPS", "PROTOCOLS", "Family", "Pipeline", "ProtocolLayer", "Method", "MethodConf",
            "NetworkConf",
            "load_family", "load_method", "load_methods", "method_dirs", "zoo_dir", "select",
            "describe_methods", "read_configs", "network_train_conf", "predict", "predict_group",
            "PredictTask", "load_network"]
-
-# pass one (torch) is imported when first used, so that listing the methods imports no torch
-_PREDICT = ("PredictTask", "load_network", "predict", "predict_group")
-
-
-def __getattr__(name: str):
-    if name in _PREDICT:
-        from . import predict as _predict
-
-        return getattr(_predict, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

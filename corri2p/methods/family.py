@@ -29,10 +29,9 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-__all__ = ["PROTOCOLS", "DEFAULT_PROTOCOL", "Pipeline", "ProtocolLayer", "Family"]
+from ..catalog import DEFAULT_PROTOCOL, PROTOCOLS
 
-PROTOCOLS = ("corrected", "official")
-DEFAULT_PROTOCOL = "corrected"
+__all__ = ["PROTOCOLS", "DEFAULT_PROTOCOL", "Pipeline", "ProtocolLayer", "Family"]
 
 
 @dataclass(frozen=True)

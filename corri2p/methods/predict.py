@@ -463,6 +463,12 @@ def _device_name(dev: torch.device) -> str:
     return "cpu"
 
 
+def _shown(x: np.ndarray) -> str:
+    """A value in an error line: a scalar as itself, an array by its shape and dtype."""
+    return repr(x.item()) if x.ndim == 0 and x.dtype.kind in "biuf" else \
+        f"shape {x.shape} of {x.dtype}"
+
+
 def _field_problem(name: str, value: Any, n_points: int, row: Mapping[str, Any]) -> str:
     """What is wrong with field ``name`` of a row ("" when nothing)."""
     try:
@@ -474,14 +480,14 @@ def _field_problem(name: str, value: Any, n_points: int, row: Mapping[str, Any])
             f"shape {x.shape} of {x.dtype}, expected a (4, 4) float matrix (NaN: no estimate)"
     if name == "valid":
         return "" if x.shape == () and x.dtype.kind in "bi" and int(x) in (0, 1) else \
-            f"{value!r}, expected a bool"
+            f"{_shown(x)}, expected a bool"
     if name == "time_solver_s":
         return "" if x.shape == () and x.dtype.kind in "fiu" and np.isfinite(x) and x >= 0 \
-            else f"{value!r}, expected seconds (a number >= 0)"
+            else f"{_shown(x)}, expected seconds (a number >= 0)"
     if name in ("num_corr", "num_inliers", "grid_stride"):
         least = 1 if name == "grid_stride" else 0
         return "" if x.shape == () and x.dtype.kind in "iu" and x >= least else \
-            f"{value!r}, expected an integer >= {least}"
+            f"{_shown(x)}, expected an integer >= {least}"
     if name == "pc_overlap":
         return "" if x.shape == (n_points,) and x.dtype.kind in "biu" else \
             f"shape {x.shape} of {x.dtype}, expected ({n_points},) flags, one per point " \
@@ -492,8 +498,8 @@ def _field_problem(name: str, value: Any, n_points: int, row: Mapping[str, Any])
     if name == "corr_point_index":
         if "corr_uv" not in row:
             return "given without corr_uv (both or neither)"
-        ok = x.ndim == 1 and (x.size == 0 or (x.dtype.kind in "iu" and x.min() >= 0
-                                               and x.max() < n_points))
+        ok = x.ndim == 1 and x.dtype.kind in "iu" and (x.size == 0 or (
+            x.min() >= 0 and x.max() < n_points))
         return "" if ok else f"shape {x.shape} of {x.dtype}, expected indices into the " \
                              f"{n_points} points the network saw"
     if name == "corr_uv":
@@ -542,12 +548,13 @@ def check_row(row: Any, n_points: int, first: tuple[str, ...] | None, where: str
 
 
 def check_contract(method: Method, train_confs: Mapping[str, Any], test_file: str | Path,
-                   options: Mapping[str, Any] | None = None, device: str = "cpu"
-                   ) -> tuple[str, ...]:
+                   options: Mapping[str, Any] | None = None, device: str = "cpu",
+                   score: bool = True) -> tuple[str, ...]:
     """The contract of a method checked before its networks train: its networks, built
     untrained from ``train_confs`` (role -> training config), and its pipeline run on the
     first test pair, the row checked (:func:`check_row`), the predictions file written and
-    scored; return the row's fields. A violation raises one line naming the method, the field
+    (with ``score``: the harness, which scores on this test file) scored; return the row's
+    fields. A violation raises one line naming the method, the field
     or the step (network, model statistics, pipeline, scoring)."""
     import tempfile
 
@@ -575,10 +582,11 @@ def check_contract(method: Method, train_confs: Mapping[str, Any], test_file: st
         out = Path(d) / "contract.h5"
         task = PredictTask(method, {}, out, options, networks=networks)
         predict_group([task], test_file, device=device, max_pairs=1)
-        try:
-            score_predictions(read_predictions(out), test_file, 1)
-        except Corri2pError as e:
-            raise Corri2pError(f"method {method.name}: its predictions cannot be scored: "
-                               f"{e}") from e
+        if score:
+            try:
+                score_predictions(read_predictions(out), test_file, 1)
+            except Corri2pError as e:
+                raise Corri2pError(f"method {method.name}: its predictions cannot be scored: "
+                                   f"{e}") from e
         with h5py.File(out, "r") as h:
             return tuple(k for k in h if k != "pair_id")
