@@ -69,20 +69,21 @@ def test_file(tmp_path):
     return write_pairs(tmp_path / "test.h5", [make_pair(i) for i in range(6)], ATTRS)
 
 
-# --- a method of one's own (docs/ADDING_A_METHOD.md) run through the harness on tiny data:
-# per test module (test_extend, test_first_hour), which change copies of its leaderboard
+# --- a method of one's own (docs/ADDING_A_METHOD.md) run through the harness on tiny data,
+# once per session; each test module (test_extend, test_first_hour) gets its own copy of the
+# leaderboard, which its tests change
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def tiny_data(synth_kitti_root, tmp_path_factory):
-    """The tiny synthetic KITTI prepared at the cpu preset, once per test module."""
+    """The tiny synthetic KITTI prepared at the cpu preset (read only)."""
     out = tmp_path_factory.mktemp("extend-data") / "prep"
     kitti.prepare(synth_kitti_root, out, preset="kitti-cpu", workers=0)
     return out
 
 
-@pytest.fixture(scope="module")
-def with_my_method(tiny_data, tmp_path_factory):
+@pytest.fixture(scope="session")
+def _my_method_run(tiny_data, tmp_path_factory):
     """The doc's two files written as a contributor would, run with one zoo method."""
     tmp = tmp_path_factory.mktemp("extend")
     files = doc_files(REPO / "docs" / "ADDING_A_METHOD.md")
@@ -94,9 +95,20 @@ def with_my_method(tiny_data, tmp_path_factory):
         "frustum_mlp.py", "frustum_mlp_2d.yaml"]  # what the contributor wrote: two files
     lb = tmp / "lb"
     proc = run_cli("benchmark/run.py", "--method-dir", str(tmp / "mymethods"), "--methods",
-                "frustum_mlp_2d", "corri2p", "--data", str(tiny_data), "--outputs",
-                str(tmp / "outputs"), "--leaderboards", str(lb), "jobs=1",
-                "protocols=[corrected]",  # the outside method's only protocol (its default)
-                *[f"net.frustum_mlp.{o}" for o in TINY], *[f"net.corri2p.{o}" for o in TINY])
+                   "frustum_mlp_2d", "corri2p", "--data", str(tiny_data), "--outputs",
+                   str(tmp / "outputs"), "--leaderboards", str(lb), "jobs=1",
+                   "protocols=[corrected]",  # the outside method's only protocol (its default)
+                   *[f"net.frustum_mlp.{o}" for o in TINY], *[f"net.corri2p.{o}" for o in TINY])
     assert proc.returncode == 0, proc.stderr[-3000:]
     return tmp, lb
+
+
+@pytest.fixture(scope="module")
+def with_my_method(_my_method_run, tmp_path_factory):
+    """(the run's folder, this module's copy of its leaderboard as the run wrote it)."""
+    import shutil
+
+    tmp, lb = _my_method_run
+    copy = tmp_path_factory.mktemp("lb") / "lb"
+    shutil.copytree(lb, copy)
+    return tmp, copy

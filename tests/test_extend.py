@@ -163,13 +163,17 @@ def test_submit_refuses_older_folders_and_other_profiles(with_my_method, tiny_da
 def test_editing_an_outside_family_retrains_it(with_my_method, tiny_data):
     tmp, lb = with_my_method
     module = tmp / "mymethods" / "frustum_mlp.py"
-    module.write_text(module.read_text() + "\n# edited: another version of the family\n")
+    original = module.read_text()
+    module.write_text(original + "\n# edited: another version of the family\n")
     nets = tmp / "outputs" / "synth-kitti" / "cpu" / "networks"
     before = {d.name for d in nets.glob("frustum_mlp-*")}
-    proc = run_cli("benchmark/run.py", "--method-dir", str(tmp / "mymethods"), "--methods",
-                "frustum_mlp_2d", "--data", str(tiny_data), "--outputs", str(tmp / "outputs"),
-                "--leaderboards", str(tmp / "lb-edited"), "jobs=1",
-                *[f"net.frustum_mlp.{o}" for o in TINY])
+    try:
+        proc = run_cli("benchmark/run.py", "--method-dir", str(tmp / "mymethods"), "--methods",
+                       "frustum_mlp_2d", "--data", str(tiny_data), "--outputs",
+                       str(tmp / "outputs"), "--leaderboards", str(tmp / "lb-edited"),
+                       "jobs=1", *[f"net.frustum_mlp.{o}" for o in TINY])
+    finally:  # the session's run is shared: leave the family as the doc wrote it
+        module.write_text(original)
     assert proc.returncode == 0, proc.stderr[-2000:]
     after = {d.name for d in nets.glob("frustum_mlp-*")}
     assert len(after - before) == 1  # its code is in the cache key

@@ -115,7 +115,7 @@ def test_a_rerun_that_moves_no_result_rewrites_no_file(with_my_method, tiny_data
 
 
 def test_a_short_run_reuses_the_full_predictions(with_my_method, tiny_data, tmp_path):
-    tmp, _ = with_my_method
+    tmp, lb0 = with_my_method
     methods = tmp / "outputs" / "synth-kitti" / "cpu" / "methods"
     folders = sorted(p.name for p in methods.iterdir())
     proc = _run_methods(tmp, tmp_path / "lb", tiny_data, "frustum_mlp_2d", "corri2p",
@@ -125,7 +125,7 @@ def test_a_short_run_reuses_the_full_predictions(with_my_method, tiny_data, tmp_
     for summary in methods.glob("*/summary.json"):  # the full runs' summaries stay theirs
         assert json.loads(summary.read_text())["n_pairs"] == 6
     pp = pd.read_csv(tmp_path / "lb" / "per_pair" / "corri2p.csv")
-    full = pd.read_csv(tmp / "lb" / "per_pair" / "corri2p.csv")
+    full = pd.read_csv(lb0 / "per_pair" / "corri2p.csv")
     assert len(pp) == 3
     cols = [c for c in full if not c.startswith("time_")]  # (an earlier test re-predicted)
     pd.testing.assert_frame_equal(pp[cols], full[cols].iloc[:3])
