@@ -157,7 +157,7 @@ def test_bad_arguments_fail_before_any_work(tiny_data, tmp_path):
     from corri2p.bench.harness import build_bench_conf
 
     cases = [
-        (dict(methods=["no_such_method"]), "unknown method 'no_such_method'"),
+        (dict(methods=["no_such_method"]), "unknown method or group 'no_such_method'"),
         (dict(net={"corri2pp": {"epochs": 1}}), "net.corri2pp: unknown network"),
         (dict(net={"corri2p": {"epoch": 1}}), "Key 'epoch' not in"),
         (dict(net={"corri2p": {"val": {"every": 1}}}), "Key 'every' not in"),
