@@ -20,7 +20,7 @@ from .errors import Corri2pError
 
 __all__ = ["PROTOCOLS", "DEFAULT_PROTOCOL", "PROFILES", "GROUPS", "SLOW_GROUP", "ENV",
            "NetworkConf", "ProtocolConf", "MethodConf", "Methods", "ListedConfig", "zoo_dir",
-           "method_dirs", "read_configs", "describe_methods"]
+           "method_dirs", "read_configs", "describe_methods", "config_networks"]
 
 # the evaluation protocols (docs/METHODS.md "Two protocols"); corrected is the default
 PROTOCOLS = ("corrected", "official")
@@ -119,13 +119,19 @@ class ListedConfig:
         return tuple(self.conf.groups)
 
     def networks(self) -> dict[str, Any]:
-        out = {"network": self.conf.network}
-        if self.conf.score_network is not None:
-            out["score_network"] = self.conf.score_network
-        return out
+        return config_networks(self.conf)
 
     def network_name(self, role: str = "network") -> str:
         return self.networks()[role].name or self.conf.family
+
+
+def config_networks(conf: Any) -> dict[str, Any]:
+    """A method config's networks by role: ``{"network": ..., "score_network": ...}`` (the
+    second only when set)."""
+    out = {"network": conf.network}
+    if conf.score_network is not None:
+        out["score_network"] = conf.score_network
+    return out
 
 
 def read_configs(extra_dirs: Iterable[str | Path] = ()) -> Methods:

@@ -61,6 +61,7 @@ from ..catalog import (
     Methods,
     NetworkConf,
     ProtocolConf,
+    config_networks,
     describe_methods,
     method_dirs,
     read_configs,
@@ -129,10 +130,7 @@ class Method:
 
     def networks(self) -> dict[str, NetworkConf]:
         """``{"network": ..., "score_network": ...}`` (the second only when set)."""
-        out = {"network": self.conf.network}
-        if self.conf.score_network is not None:
-            out["score_network"] = self.conf.score_network
-        return out
+        return config_networks(self.conf)
 
     def network_name(self, role: str = "network") -> str:
         return self.networks()[role].name or self.family.name
