@@ -26,6 +26,7 @@ import torch
 
 from ..methods import load_family
 from ..settings import leaderboards_dir
+from ..textblock import replace_block
 from ..train import build_train_conf
 from .perf_model import random_batch
 
@@ -171,18 +172,6 @@ def resources_block(steps: pd.DataFrame, data: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-def update_readme(readme: Path, block: str) -> bool:
-    """Replace the block between the markers of ``readme``; True when it changed."""
-    text = readme.read_text()
-    if BEGIN not in text or END not in text:
-        return False
-    head, rest = text.split(BEGIN, 1)
-    new = head + block + rest.split(END, 1)[1]
-    if new != text:
-        readme.write_text(new)
-    return new != text
-
-
 def main(argv: list[str] | None = None) -> Path:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--profiles", nargs="+", default=["paper", "cpu"])
@@ -214,5 +203,5 @@ def main(argv: list[str] | None = None) -> Path:
                                       + block.split("\n", 2)[2].rsplit("\n", 1)[0] + "\n")
     readme = args.readme or leaderboards_dir().parent / "README.md"
     if readme.is_file():
-        update_readme(readme, block)
+        replace_block(readme, BEGIN, END, block)
     return out / "resources.md"

@@ -11,6 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..eval.results import load_entries, read_run
+from ..textblock import replace_block
 from .rows import rows_of
 from .tables import fmt_num, fmt_pct
 
@@ -69,13 +70,4 @@ def results_block(root: str | Path) -> str:
 
 def update_readme(readme: str | Path, root: str | Path) -> bool:
     """Rewrite the block of ``readme`` (if it has the markers); True when it changed."""
-    readme = Path(readme)
-    text = readme.read_text()
-    if BEGIN not in text or END not in text:
-        return False
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    new = head + results_block(root) + tail
-    if new != text:
-        readme.write_text(new)
-    return new != text
+    return replace_block(readme, BEGIN, END, results_block(root))
