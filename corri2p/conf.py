@@ -17,7 +17,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from .errors import Corri2pError
+from .errors import ConfigError, Corri2pError
 
 __all__ = ["build_conf", "conf_to_dict", "conf_hash", "save_conf", "Range", "at_least",
            "above", "between", "check_bounds"]
@@ -53,7 +53,7 @@ def build_conf(
         key = getattr(e, "full_key", None)
         msg = (str(getattr(e, "msg", "") or e).splitlines() or [type(e).__name__])[0]
         where = f"{key}: " if key and not msg.startswith(f"Key '{key}'") else ""
-        raise Corri2pError(f"bad configuration: {where}{msg}") from e
+        raise ConfigError(f"{where}{msg}") from e
     OmegaConf.set_readonly(conf, True)
     return conf
 

@@ -8,11 +8,27 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import TypeVar
 
-__all__ = ["Corri2pError", "InputError", "cli_errors", "did_you_mean"]
+__all__ = ["Corri2pError", "ConfigError", "InputError", "cli_errors", "did_you_mean"]
 
 
 class Corri2pError(Exception):
     """Base class of every error the suite reports to the user as one line."""
+
+
+class ConfigError(Corri2pError):
+    """A bad configuration (an unknown key, a value of the wrong type): ``detail`` says what,
+    without the ``bad configuration:`` of the message, for callers that name the section.
+
+    >>> e = ConfigError("net.corri2p.lr: not a number"); str(e), e.detail
+    ('bad configuration: net.corri2p.lr: not a number', 'net.corri2p.lr: not a number')
+    """
+
+    def __init__(self, detail: str):
+        self.detail = detail
+        super().__init__(f"bad configuration: {detail}")
+
+    def __reduce__(self):
+        return (type(self), (self.detail,))
 
 
 class InputError(Corri2pError):
