@@ -11,18 +11,16 @@ predictions file's folder) and prints the headline numbers of both averaging sch
 --submit it adds (or, with --overwrite, replaces) the row "My method" in every table of that
 leaderboard its fields allow (Table I from T_est alone; overlap and matching tables when those
 fields are present), records it in submissions.json and rewrites the tables. A file made on
-another test set (its test_set attribute) is refused.
+another test set (its test_set attribute) is refused, and so is a test file whose recorded
+test_set attribute disagrees with its pairs and poses (changed after the prep).
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from corri2p.errors import Corri2pError, InputError, cli_errors  # noqa: E402
+from corri2p.errors import Corri2pError, InputError, cli_errors
 
 
 def _print_summary(path: Path, summary: dict) -> None:

@@ -16,12 +16,9 @@ submission's) leaves it, with its per-pair CSV; the tables and page are rewritte
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from corri2p.errors import Corri2pError, cli_errors  # noqa: E402
+from corri2p.errors import Corri2pError, cli_errors
 
 
 @cli_errors

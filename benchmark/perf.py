@@ -13,11 +13,8 @@ from __future__ import annotations
 
 import importlib
 import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from corri2p.errors import cli_errors  # noqa: E402
+from corri2p.errors import cli_errors
 
 # command -> the library module (corri2p/bench/perf_<command>.py) whose main() it runs
 COMMANDS = {name: f"corri2p.bench.perf_{name}"

@@ -6,14 +6,17 @@
         [--profile cpu|paper] [--method-dir DIR ...] [--overwrite] [--overwrite-eval]
         [key=value ...]
     python benchmark/run.py --list-methods [--method-dir DIR ...]
+    python benchmark/run.py --explain KEY [the run's options and key=value ...]
 
 Every option is a key of the bench config (corri2p.bench.harness.BenchConf): the flags are
 short forms of `methods=...`, `dataset=...`; any key can be given as key=value, e.g.
 `jobs=1`, `max_test_pairs=8`, `net.corri2p.epochs=80` (a network's training config),
 `method.corri2p.solver=pnp_default` (a method's pipeline options). Presets live in
 corri2p/configs/bench/ (default, nuscenes, long-2000, long-4000). A mistyped key or a value
-out of range fails before any work, naming the key. Groups: table1, table2, table3, table4,
-table5, fig7, ablations, all.
+out of range fails before any work, naming the key. `--explain KEY` prints the value the run
+would use for KEY (`jobs`, `net.corri2p.lr`, `method.corri2p.solver`) and every layer that set
+it, and runs nothing (docs/METHODS.md "Where a value comes from"). Groups: table1, table2,
+table3, table4, table5, fig7, ablations, all.
 
 A run adds its rows to the leaderboard folder (default leaderboards/<dataset>) and keeps every
 other row there: `replace=true` removes the rows of methods it does not run, and
@@ -25,12 +28,9 @@ result rewrites no file.
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
-sys.path[0] = str(Path(__file__).resolve().parent.parent)
-
-from corri2p.errors import Corri2pError, cli_errors  # noqa: E402
+from corri2p.errors import Corri2pError, cli_errors
 
 # flag -> bench key (flags left out keep the config's value: one source for every default)
 FLAGS = {"methods": "methods", "dataset": "dataset", "data": "data", "raw": "raw",
@@ -45,6 +45,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", default="", help="bench preset name or YAML file")
     p.add_argument("--methods", nargs="+", help="names and/or groups")
     p.add_argument("--list-methods", action="store_true", help="list methods and groups, exit")
+    p.add_argument("--explain", metavar="KEY", help="print KEY's value and the layers that set "
+                                                    "it (jobs, net.NET.KEY, method.NAME.OPTION)"
+                                                    ", exit")
     p.add_argument("--method-dir", action="append", default=[], type=Path,
                    help="a folder of method configs of your own (repeatable)")
     p.add_argument("--dataset", help="synth-kitti | synth-nuscenes | kitti | nuscenes")
@@ -71,9 +74,9 @@ def main(argv: list[str] | None = None) -> Path | None:
     args = parser().parse_args(argv)
     if args.list_methods:
         from corri2p.catalog import describe_methods, read_configs
-        from corri2p.report.rows import zoo_display
+        from corri2p.report.rows import method_display
 
-        labels = {k: v.get("label", k) for k, v in zoo_display().items()}
+        labels = {k: v.get("label", k) for k, v in method_display().items()}
         print(describe_methods(read_configs(args.method_dir), labels=labels))
         return None
     from corri2p.bench.harness import build_bench_conf
@@ -96,6 +99,11 @@ def main(argv: list[str] | None = None) -> Path | None:
         values["overwrite"] = True
     if args.overwrite_eval:
         values["overwrite_eval"] = True
+    if args.explain:
+        from corri2p.bench.explain import explain
+
+        print(explain(args.explain, args.preset, overrides, **values))
+        return None
     conf = build_bench_conf(args.preset, overrides, **values)
     out = run_and_report(conf)
     print(f"leaderboards written to {out}")

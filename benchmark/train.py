@@ -3,29 +3,30 @@
     python benchmark/train.py --method corri2p --data OUT [--profile cpu|paper]
         [--role network|score_network] [--protocol corrected|official] [--method-dir DIR]
         [--resume] [--out DIR] [key=value ...]
+    python benchmark/train.py --explain KEY [--method ...] [--data OUT] [key=value ...]
 
 The profile is `cpu` by default, as for benchmark/run.py (80x256 images, 4096 points, minutes
 on 2 cores); `--profile paper` is the paper's (160x512, 40960 points, batch 24, 25 epochs): a
 GPU's work, see "Resources" in README.md for its memory and time. Under `torchrun
 --nproc_per_node N` it trains with DistributedDataParallel. Prints the run folder.
+`--explain KEY` (`lr`, `model.feature_dim`, `loss.focal_weight`) prints the value KEY would
+train with and every layer that set it (docs/METHODS.md "Where a value comes from"), and
+trains nothing.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from corri2p.errors import Corri2pError, cli_errors  # noqa: E402
+from corri2p.errors import Corri2pError, cli_errors
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--method", default="corri2p", help="a method (see benchmark/run.py "
                                                        "--list-methods)")
-    p.add_argument("--data", required=True, help="folder with train.h5 and test.h5")
+    p.add_argument("--data", help="folder with train.h5 and test.h5 (required to train)")
     p.add_argument("--profile", default="cpu", help="cpu (default) | paper")
     p.add_argument("--role", default="network", help="network | score_network")
     p.add_argument("--protocol", default=None,
@@ -33,12 +34,17 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--method-dir", action="append", default=[], help="method configs of yours")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--out", default=None, help="run folder (default outputs/train/<name>)")
+    p.add_argument("--explain", metavar="KEY", help="print KEY's value and the layers that set "
+                                                    "it, exit")
     p.add_argument("overrides", nargs="*", help="config overrides key=value (e.g. epochs=3)")
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    if args.data is None and not args.explain:
+        p.error("the following arguments are required: --data")
+    return args
 
 
 @cli_errors
-def main(argv: list[str] | None = None) -> Path:
+def main(argv: list[str] | None = None) -> Path | None:
     from corri2p.methods import load_methods, network_train_conf
     from corri2p.train import train
 
@@ -61,6 +67,12 @@ def main(argv: list[str] | None = None) -> Path:
         overrides.append(f"out={args.out}")
     if args.resume:
         overrides.append("resume=true")
+    if args.explain:
+        from corri2p.methods.config import explain_train_key
+
+        print(explain_train_key(method, args.profile, args.explain, args.data or "", overrides,
+                                args.role))
+        return None
     conf = network_train_conf(method, args.profile, args.data, overrides, args.role)
     test_file = Path(args.data) / conf.test_file
     if not test_file.is_file():

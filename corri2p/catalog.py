@@ -19,8 +19,9 @@ from .conf import build_conf
 from .errors import Corri2pError
 
 __all__ = ["PROTOCOLS", "DEFAULT_PROTOCOL", "PROFILES", "GROUPS", "SLOW_GROUP", "ENV",
-           "NetworkConf", "ProtocolConf", "MethodConf", "Methods", "ListedConfig", "zoo_dir",
-           "method_dirs", "read_configs", "describe_methods", "config_networks"]
+           "NetworkConf", "ProtocolConf", "MethodConf", "Methods", "ListedConfig",
+           "method_configs_dir", "method_dirs", "read_configs", "describe_methods",
+           "config_networks"]
 
 # the evaluation protocols (docs/METHODS.md "Two protocols"); corrected is the default
 PROTOCOLS = ("corrected", "official")
@@ -66,16 +67,16 @@ class MethodConf:
     by_protocol: dict[str, ProtocolConf] = field(default_factory=dict)
 
 
-def zoo_dir() -> Path:
-    """The zoo's method configs: ``corri2p/configs/methods``."""
+def method_configs_dir() -> Path:
+    """The shipped method configs: ``corri2p/configs/methods``."""
     return Path(__file__).resolve().parent / "configs" / "methods"
 
 
 def method_dirs(extra: Iterable[str | Path] = ()) -> list[Path]:
-    """The folders searched for method configs: the zoo, then ``extra``, then the folders of
-    ``$CORRI2P_METHOD_PATH``."""
+    """The folders searched for method configs: the shipped ones' (:func:`method_configs_dir`),
+    then ``extra``, then the folders of ``$CORRI2P_METHOD_PATH``."""
     env = [p for p in os.environ.get(ENV, "").split(os.pathsep) if p]
-    dirs = [zoo_dir(), *(Path(d) for d in extra), *(Path(d) for d in env)]
+    dirs = [method_configs_dir(), *(Path(d) for d in extra), *(Path(d) for d in env)]
     out: list[Path] = []
     for d in dirs:
         if not d.is_dir():
@@ -155,7 +156,7 @@ def describe_methods(methods: Mapping[str, Any], width: int = 100,
     """Every method, one block each, at most ``width`` characters a line: its name and
     label (its config's, else ``labels``' for its name), then labelled lines: what it is
     (family / pipeline, networks, options), where it runs (groups, protocols) and its config
-    when outside the zoo; the groups at the end."""
+    when it is not a shipped one; the groups at the end."""
     import textwrap
 
     lines = []
@@ -169,7 +170,7 @@ def describe_methods(methods: Mapping[str, Any], width: int = 100,
                   ("options", opts),
                   ("runs in", f"groups {' '.join(m.groups) or '-'}; protocols "
                               f"{' '.join(m.conf.protocols)}")]
-        if Path(m.path).parent.resolve() != zoo_dir().resolve():
+        if Path(m.path).parent.resolve() != method_configs_dir().resolve():
             fields.append(("config", str(m.path)))
         for label, text in fields:
             lines += textwrap.wrap(text, width, initial_indent=f"    {label + ':':9}",

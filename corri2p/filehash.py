@@ -1,14 +1,18 @@
 """File checksums: sha256 of a file, and a ``<file>.sha256`` record written beside a cached
 result when it is made, so that a later run reuses the result only if it is still the same
-bytes (a truncated, edited or replaced file is detected)."""
+bytes (a truncated, edited or replaced file is detected); and the content digest of a test set
+(:func:`test_set_digest`), which the prep records and the evaluation checks."""
 
 from __future__ import annotations
 
 import hashlib
 import os
+from collections.abc import Iterable
 from pathlib import Path
 
-__all__ = ["sha256_file", "record_checksum", "checksum_matches"]
+import numpy as np
+
+__all__ = ["sha256_file", "record_checksum", "checksum_matches", "test_set_digest"]
 
 
 def sha256_file(path: str | Path, chunk: int = 1 << 22) -> str:
@@ -45,3 +49,14 @@ def checksum_matches(path: str | Path) -> bool | None:
     if not path.is_file():
         return False
     return rec.read_text().strip() == sha256_file(path)
+
+
+def test_set_digest(pair_ids: Iterable[str], T_cam_pc: np.ndarray) -> str:
+    """The fingerprint of a test set from its content: sha256 (hex) of its pair ids, each
+    followed by a newline (UTF-8), then its frozen poses ``T_cam_pc`` (M, 4, 4) as
+    little-endian float64 in C order. One definition for the prep, which records it in
+    ``test.h5`` and ``test_poses.csv``, and for
+    :func:`corri2p.eval.predictions.test_set_fingerprint`, which reads it from a file."""
+    h = hashlib.sha256("".join(f"{i}\n" for i in pair_ids).encode())
+    h.update(np.ascontiguousarray(np.asarray(T_cam_pc, dtype="<f8")).tobytes())
+    return h.hexdigest()

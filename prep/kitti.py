@@ -9,13 +9,9 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
-# the script folder must not shadow packages (prep/nuscenes.py vs nuscenes-devkit)
-sys.path[0] = str(Path(__file__).resolve().parent.parent)
-
-from corri2p.errors import cli_errors  # noqa: E402
+from corri2p.errors import cli_errors
 
 
 @cli_errors

@@ -15,8 +15,10 @@ import argparse
 import sys
 from pathlib import Path
 
-# the script folder must not shadow packages (this file vs nuscenes-devkit's `nuscenes`)
-sys.path[0] = str(Path(__file__).resolve().parent.parent)
+# run as a script, this folder is sys.path[0] and this file would shadow nuscenes-devkit's
+# `nuscenes` package: drop the folder (corri2p itself comes from the install, `pip install -e .`)
+if sys.path and Path(sys.path[0] or ".").resolve() == Path(__file__).resolve().parent:
+    del sys.path[0]
 
 from corri2p.errors import cli_errors  # noqa: E402
 

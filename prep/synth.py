@@ -15,8 +15,11 @@ import argparse
 import sys
 from pathlib import Path
 
-# the script folder must not shadow packages (prep/nuscenes.py vs nuscenes-devkit)
-sys.path[0] = str(Path(__file__).resolve().parent.parent)
+# run as a script, this folder is sys.path[0] and its nuscenes.py would shadow nuscenes-devkit's
+# `nuscenes` package (the synthetic nuScenes reads its split lists): drop the folder (corri2p
+# itself comes from the install, `pip install -e .`)
+if sys.path and Path(sys.path[0] or ".").resolve() == Path(__file__).resolve().parent:
+    del sys.path[0]
 
 from corri2p.errors import cli_errors  # noqa: E402
 

@@ -84,7 +84,7 @@ def tiny_data(synth_kitti_root, tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def _my_method_run(tiny_data, tmp_path_factory):
-    """The doc's two files written as a contributor would, run with one zoo method."""
+    """The doc's two files written as a contributor would, run with one shipped method."""
     tmp = tmp_path_factory.mktemp("extend")
     files = doc_files(REPO / "docs" / "ADDING_A_METHOD.md")
     assert sorted(files) == ["mymethods/frustum_mlp.py", "mymethods/frustum_mlp_2d.yaml"]

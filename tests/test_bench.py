@@ -201,11 +201,11 @@ def test_networks_take_the_image_size_of_their_data(tmp_path):
     from corri2p.methods import load_methods, network_train_conf
 
     write_pairs(tmp_path / "train.h5", [make_pair(0), make_pair(1)], ATTRS)  # crop 16x32
-    zoo = load_methods()
+    shipped = load_methods()
     for name in ("corri2p", "grid_cls_epnp"):
-        conf = network_train_conf(zoo[name], "cpu", str(tmp_path))
+        conf = network_train_conf(shipped[name], "cpu", str(tmp_path))
         assert list(conf.model.image_hw) == [16, 32]
-        assert list(network_train_conf(zoo[name], "cpu").model.image_hw) == [80, 256]
+        assert list(network_train_conf(shipped[name], "cpu").model.image_hw) == [80, 256]
 
 
 def test_run_cli_takes_overrides_written_after_methods(tiny_data, capsys):
@@ -265,12 +265,11 @@ def test_zoo_entry_is_used_on_fresh_data_and_refused_when_stale(first_run, tmp_p
                                                                  monkeypatch):
     """A network exported into a zoo is used instead of training (no network folder, the row
     says `zoo`) on tiny KITTI generated and prepared afresh; with another network code version
-    the run refuses it, says why, and trains."""
+    (an intended change: its version bumped) the run refuses it, says why, and trains."""
     from omegaconf import OmegaConf
 
-    from corri2p.bench import harness
-    from corri2p.bench.netzoo import export_entry, network_code_version
-    from corri2p.methods import load_methods
+    from corri2p.bench import netzoo
+    from corri2p.bench.netzoo import data_fingerprint, export_entry
     from corri2p.synth import generate_kitti
     from corri2p.train import train_identity
 
@@ -279,15 +278,15 @@ def test_zoo_entry_is_used_on_fresh_data_and_refused_when_stale(first_run, tmp_p
     run = tmp / "outputs" / "synth-kitti" / "cpu" / "networks" / results["corri2p"]["info"][
         "networks"]["network"]
     identity = train_identity(OmegaConf.load(run / "conf.yaml"))
-    method = load_methods([])["corri2p"]
     fresh = tmp_path / "prep"
     kitti.prepare(generate_kitti(tmp_path / "raw", size="tiny", seed=0), fresh,
                   preset="kitti-cpu", workers=0, overrides=["num_points=4096"])
     zoo = tmp_path / "zoo"
     export_entry(zoo, run, dataset="synth-kitti", profile="cpu", network="corri2p",
                  protocol="corrected", family="corri2p", identity=identity,
-                 fingerprint=harness._data_fingerprint(fresh),
-                 code_version=network_code_version(method), steps=1, train_seconds=None,
+                 fingerprint=data_fingerprint(fresh),
+                 behaviour=json.loads((run / "behaviour.json").read_text()), steps=1,
+                 train_seconds=None,
                  command="python benchmark/zoo.py build")
 
     def bench(out: str):
@@ -305,10 +304,10 @@ def test_zoo_entry_is_used_on_fresh_data_and_refused_when_stale(first_run, tmp_p
     assert res["grid_cls_epnp"]["info"]["network_source"] == {"network": "trained here"}
     assert list(t1["network"]) == ["zoo, 1 steps", "trained here, 1 steps"]
     assert "zoo: deepi2p@corrected: the zoo" in err and "has no deepi2p@corrected" in err
-    monkeypatch.setattr(harness, "network_code_version", lambda m: "0" * 64)
+    monkeypatch.setattr(netzoo, "CORE_VERSION", netzoo.CORE_VERSION + 1)
     nets, res, t1, err = bench("b")
     assert nets == {"corri2p", "deepi2p"}
-    assert "zoo: corri2p@corrected: zoo entry" in err and "the network's code changed" in err
+    assert "zoo: corri2p@corrected: zoo entry" in err and "its network version is 1.1" in err
     assert res["corri2p"]["info"]["network_source"] == {"network": "trained here"}
 
 
@@ -342,7 +341,7 @@ def test_build_zoo_trains_exports_and_resumes(tiny_data, tmp_path, monkeypatch):
     assert any("trained (" in line and "exporting" in line for line in lines)
     assert [e.path.name for e in read_entries(zoo)] == [entry.path.name]
     lines, ok = check_zoo(zoo)
-    assert ok and lines[0].endswith("current")
+    assert ok and lines[0].endswith("current (its code unchanged)")
     # a longer budget in the spec: the new entry supersedes the old one, which is removed
     (zoo / "zoo.yaml").write_text(yaml.safe_dump({"datasets": {"synth-kitti": {
         "bench": str(preset), "profiles": {"cpu": {"corri2p@corrected": {"epochs": 3}}}}}}))

@@ -150,9 +150,38 @@ def test_evaluate_cli(test_file, tmp_path):
     assert proc.returncode == 2 and "no such predictions file" in proc.stderr
 
 
+def test_a_test_file_changed_after_the_prep_is_refused(test_file, tmp_path):
+    """A test file whose recorded ``test_set`` disagrees with its pairs and poses (edited or
+    stale) is refused by scoring, benchmark/evaluate.py and --submit, naming the file; one
+    whose record agrees is scored."""
+    import h5py
+
+    from corri2p.eval.predictions import test_set_fingerprint as fingerprint
+    from corri2p.eval.results import submit
+
+    ids, T = _gt(test_file)
+    path = write_predictions(tmp_path / "p.h5", [{"pair_id": i, "T_est": t} for i, t in
+                                                 zip(ids, T)], {"test_set": fingerprint(test_file)})
+    with h5py.File(test_file, "a") as t:
+        t.attrs["test_set"] = fingerprint(test_file)
+    assert score_file(path, test_file).summary["all_pairs"]["accuracy"] == 1.0
+    with h5py.File(test_file, "a") as t:
+        t["T_cam_pc"][0, 0, 3] += 1.0  # a frozen pose changed after the prep
+    with pytest.raises(InputError, match="recorded test_set") as err:
+        score_file(path, test_file)
+    assert str(test_file) in str(err.value)
+    with pytest.raises(InputError, match="recorded test_set"):
+        submit(tmp_path / "lb", path, test_file, "Mine")
+    proc = subprocess.run([sys.executable, str(REPO / "benchmark" / "evaluate.py"),
+                           "--predictions", str(path), "--data", str(test_file.parent)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2 and str(test_file) in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+
+
 def test_density_table_rows_state_the_point_count(test_file, tmp_path):
     """Table III's rows: the points each network saw (the predictions' ``num_points``), the
-    paper's count and kNN k and the paper's numbers (from the reporting layer's zoo.yaml)."""
+    paper's count and kNN k and the paper's numbers (from the reporting layer's paper.yaml)."""
     from corri2p.eval.results import Entry, protocol_of, save_entries, write_run
     from corri2p.report import write_leaderboards
 

@@ -91,12 +91,12 @@ def test_submitted_predictions_join_the_leaderboard(with_my_method, tiny_data, t
     t5 = pd.read_csv(lb / "table5_overlap.csv")
     assert not t5["method"].str.contains("Identity").any()  # no overlap fields, no Table V
 
-    # the same name again needs --overwrite; a zoo method's name is taken
+    # the same name again needs --overwrite; a shipped method's name is taken
     again = run_cli(*submit, "--name", "Identity baseline")
     assert again.returncode == 2 and "--overwrite" in again.stderr
     assert run_cli(*submit, "--name", "Identity baseline", "--overwrite").returncode == 0
     taken = run_cli(*submit, "--name", "CorrI2P")
-    assert taken.returncode == 2 and "zoo" in taken.stderr
+    assert taken.returncode == 2 and "shipped method" in taken.stderr
 
     # a file made on another test set: other frozen poses under the same pair ids
     other = tmp_path / "other.h5"

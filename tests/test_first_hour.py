@@ -249,17 +249,17 @@ def test_bad_values_fail_in_one_line_naming_the_key(tmp_path):
         plan_benchmark(build_bench_conf("default", ["timings=updte"]))
     with pytest.raises(Corri2pError, match="resize: 1.5 is out of range"):
         load_preset("kitti-cpu", ["resize=1.5"])
-    zoo = load_methods()
+    shipped = load_methods()
     for override, want in [("epochs=0", "epochs: 0"), ("lr=-1", "lr: -1"),
                            ("batch_size=0", "batch_size: 0"), ("val.batch_size=0",
                                                                "val.batch_size: 0")]:
         with pytest.raises(Corri2pError, match=want) as e:
-            network_train_conf(zoo["corri2p"], "cpu", overrides=[override])
+            network_train_conf(shipped["corri2p"], "cpu", overrides=[override])
         assert "method corri2p" in str(e.value)
     with pytest.raises(Corri2pError, match=r"did you mean 'table1'"):
-        select(["tabel1"], zoo)
+        select(["tabel1"], shipped)
     with pytest.raises(Corri2pError, match=r"did you mean 'corri2p'"):
-        select(["corri2pp"], zoo)
+        select(["corri2pp"], shipped)
 
 
 def test_a_broken_config_keeps_only_its_own_method_out(tmp_path, capsys):

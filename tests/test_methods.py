@@ -1,4 +1,4 @@
-"""The method zoo: registry and groups, network configs, DeepI2P labels and loss, samplers on
+"""The shipped methods: registry and groups, network configs, DeepI2P labels and loss, samplers on
 structure, pipelines on perfect network outputs, and one smoke test per registered method
 (train one step, predict two tiny synthetic test pairs, score)."""
 
@@ -27,8 +27,8 @@ TINY = ["model.image_encoder.layers=[1,1,1,1]", "model.image_encoder.width=8",
         "model.point_encoder.channels=[8,32,64]", "model.fusion.hidden=32",
         "model.feature_dim=16", "loss.num_samples=64", "epochs=1", "max_steps_per_epoch=1",
         "batch_size=2", "val.every_epochs=0", "progress=false", "threads=1", "num_workers=0"]
-ZOO = M.load_methods()
-VARIANTS = [(n, p) for n, m in ZOO.items() for p in m.conf.protocols]  # (name, protocol)
+SHIPPED = M.load_methods()
+VARIANTS = [(n, p) for n, m in SHIPPED.items() for p in m.conf.protocols]  # (name, protocol)
 
 
 @pytest.fixture(scope="module")
@@ -39,13 +39,14 @@ def data(tiny_data):
 
 @pytest.fixture(scope="module")
 def runs(data, tmp_path_factory):
-    """Every network of the zoo (by name) trained for one step (tiny model, cpu profile)."""
+    """Every network of the shipped methods (by name) trained for one step (tiny model, cpu
+    profile)."""
     from corri2p.train import train
 
     base = tmp_path_factory.mktemp("runs")
     out = {}
     for name, protocol in VARIANTS:
-        m = ZOO[name].under(protocol)
+        m = SHIPPED[name].under(protocol)
         for role in m.networks():
             key = (m.network_name(role), protocol)
             if key not in out:
@@ -59,15 +60,15 @@ def _runs_of(m, runs):
     return {role: runs[m.network_name(role), m.protocol] for role in m.networks()}
 
 
-# --- the zoo as configs -----------------------------------------------------------------------
+# --- the shipped methods as configs -----------------------------------------------------------
 
 def test_groups_resolve():
-    names = lambda gs: [s.name for s in M.select(gs, ZOO)]  # noqa: E731
+    names = lambda gs: [s.name for s in M.select(gs, SHIPPED)]  # noqa: E731
     assert names(["table1"]) == ["corri2p", "deepi2p_2d", "deepi2p_3d", "grid_cls_epnp"]
     assert names(["table4"]) == ["corri2p", "deepi2p_2d", "deepi2p_3d", "grid_cls_epnp"]
     assert set(names(["table5"])) == {"corri2p", "deepi2p_2d", "sampler_random_random",
                                       "sampler_sift_iss"}
-    t2 = M.select(["table2"], ZOO)
+    t2 = M.select(["table2"], SHIPPED)
     assert {(m.conf.options.img_sampler, m.conf.options.pc_sampler) for m in t2} == {
         ("random", "random"), ("random", "score"), ("score", "random"), ("score", "iss"),
         ("sift", "score"), ("sift", "iss"), ("score", "score")}
@@ -79,15 +80,15 @@ def test_groups_resolve():
     assert len(names(["table3"])) == 4 and "corri2p_noattn" in names(["fig7"])
     abl = set(names(["ablations"]))
     assert abl >= set(names(["table2", "table3", "fig7"])) and "grid_cls_epnp" not in abl
-    assert len(ZOO) == 20
-    assert names(["all"]) == [n for n in ZOO if "reference" not in n]  # hours: by name only
+    assert len(SHIPPED) == 20
+    assert names(["all"]) == [n for n in SHIPPED if "reference" not in n]  # hours: by name only
     assert names(["reference"]) == ["deepi2p_2d_reference@official",
                                     "deepi2p_3d_reference@official"]
     assert names(["corri2p,table1", "deepi2p_2d"]) == names(["table1"])  # each once
     with pytest.raises(Corri2pError, match="unknown method"):
-        M.select(["nope"], ZOO)
-    text = M.describe_methods(ZOO)
-    assert all(name in text for name in ZOO)
+        M.select(["nope"], SHIPPED)
+    text = M.describe_methods(SHIPPED)
+    assert all(name in text for name in SHIPPED)
 
 
 def test_method_config_errors_name_the_key(tmp_path):
@@ -139,7 +140,7 @@ def test_training_configs_are_checked_at_load_and_kept(tmp_path):
     with pytest.raises(Corri2pError, match="solvr"):  # the options are still checked
         (tmp_path / "o.yaml").write_text("family: corri2p\noptions: {solvr: x}\n")
         M.load_method(tmp_path / "o.yaml", check_training=False)
-    m = ZOO["corri2p"]
+    m = SHIPPED["corri2p"]
     a, b = M.network_train_conf(m, "cpu"), M.network_train_conf(m, "cpu")
     assert a is b and OmegaConf.is_readonly(a)
     c = M.network_train_conf(m, "cpu", overrides=["lr=0.5"])
@@ -148,32 +149,32 @@ def test_training_configs_are_checked_at_load_and_kept(tmp_path):
 
 
 def test_network_confs():
-    c = M.network_train_conf(ZOO["sampler_sift_iss"], "cpu")
+    c = M.network_train_conf(SHIPPED["sampler_sift_iss"], "cpu")
     assert c.loss.det_weight == 0 and c.model.fusion.mode == "softmax"
-    c = M.network_train_conf(ZOO["corri2p_noattn"], "paper")
+    c = M.network_train_conf(SHIPPED["corri2p_noattn"], "paper")
     assert c.loss.det_weight == 0 and c.model.fusion.mode == "none"
     for p, (cpu_n, k) in {5120: (1024, 8), 10240: (2048, 8), 40960: (8192, 32)}.items():
-        c = M.network_train_conf(ZOO[f"corri2p_n{p}"], "cpu")
+        c = M.network_train_conf(SHIPPED[f"corri2p_n{p}"], "cpu")
         assert (c.num_points, c.model.point_encoder.k_ab) == (cpu_n, k)
-        c = M.network_train_conf(ZOO[f"corri2p_n{p}"], "paper")
+        c = M.network_train_conf(SHIPPED[f"corri2p_n{p}"], "paper")
         assert c.num_points == p and c.model.point_encoder.k_ab == k
     from corri2p.train import train_identity
 
-    same = lambda a, b, prof: train_identity(M.network_train_conf(ZOO[a], prof)) == \
-        train_identity(M.network_train_conf(ZOO[b], prof))  # noqa: E731
+    same = lambda a, b, prof: train_identity(M.network_train_conf(SHIPPED[a], prof)) == \
+        train_identity(M.network_train_conf(SHIPPED[b], prof))  # noqa: E731
     assert same("corri2p_n20480", "corri2p", "cpu")  # one training run serves both
     assert same("corri2p_n40960", "corri2p", "paper")
     assert not same("corri2p_n40960", "corri2p", "cpu")
-    d = M.network_train_conf(ZOO["grid_cls_epnp"], "paper")
+    d = M.network_train_conf(SHIPPED["grid_cls_epnp"], "paper")
     assert (d.family, d.model.name, d.model.fusion.mode, d.model.stride) == (
         "deepi2p", "deepi2p", "mean", 32)
     assert (d.lr, d.lr_gamma, d.lr_step_epochs) == (1e-3, 0.5, 20)
-    c = M.network_train_conf(ZOO["deepi2p_2d"], "cpu")
+    c = M.network_train_conf(SHIPPED["deepi2p_2d"], "cpu")
     assert (c.model.stride, c.model.image_hw, c.lr_step_epochs) == (16, [80, 256], 8)
-    assert M.network_train_conf(ZOO["deepi2p_3d"], "cpu", overrides=["epochs=3"]).epochs == 3
-    assert M.network_train_conf(ZOO["deepi2p_3d"], "cpu", overrides={"epochs": 4}).epochs == 4
+    assert M.network_train_conf(SHIPPED["deepi2p_3d"], "cpu", overrides=["epochs=3"]).epochs == 3
+    assert M.network_train_conf(SHIPPED["deepi2p_3d"], "cpu", overrides={"epochs": 4}).epochs == 4
     # the cpu budget: 25 batches of 8 per epoch, one thread
-    c = M.network_train_conf(ZOO["corri2p"], "cpu")
+    c = M.network_train_conf(SHIPPED["corri2p"], "cpu")
     assert (c.max_steps_per_epoch, c.batch_size, c.epochs, c.threads) == (25, 8, 10, 1)
 
 
@@ -334,7 +335,7 @@ def test_grid_cls_rejects_too_few_points(data):
 
 @pytest.mark.parametrize("name,protocol", VARIANTS)
 def test_smoke_every_method(name, protocol, data, runs, tmp_path):
-    m = ZOO[name].under(protocol)
+    m = SHIPPED[name].under(protocol)
     for run in _runs_of(m, runs).values():
         assert (run / "model.pt").is_file()
     # the reference inverse projection (minutes a pair here) with a token budget
@@ -409,18 +410,18 @@ def test_methods_sharing_networks_predict_as_they_do_alone(data, runs, tmp_path,
         return model, conf
 
     monkeypatch.setattr(P, "load_network", counting_load)
-    tasks = [M.PredictTask(ZOO[n], _runs_of(ZOO[n], runs), tmp_path / f"group-{n}.h5")
+    tasks = [M.PredictTask(SHIPPED[n], _runs_of(SHIPPED[n], runs), tmp_path / f"group-{n}.h5")
              for n in names]
     together = M.predict_group(tasks, data / "test.h5", max_pairs=2)
     assert together == [t.out_path for t in tasks]
     # corri2p, corri2p_desc, corri2p_n5120 and deepi2p, each loaded once; each forward: the
     # two model-statistics passes, then one a pair
-    assert sorted(loaded) == sorted({r.name for n in names for r in _runs_of(ZOO[n], runs)
+    assert sorted(loaded) == sorted({r.name for n in names for r in _runs_of(SHIPPED[n], runs)
                                      .values()}) and len(loaded) == 4
     assert set(calls.values()) == {2 + 2}
     monkeypatch.undo()
     for n, path in zip(names, together):
-        alone = M.predict(ZOO[n], _runs_of(ZOO[n], runs), data / "test.h5",
+        alone = M.predict(SHIPPED[n], _runs_of(SHIPPED[n], runs), data / "test.h5",
                           tmp_path / f"alone-{n}.h5", max_pairs=2)
         _same_predictions(read_predictions(path), read_predictions(alone))
 
@@ -444,7 +445,7 @@ def test_two_processes_give_identical_predictions(name, data, runs, tmp_path):
     import subprocess
     import sys
 
-    nets = [str(r) for r in _runs_of(ZOO[name], runs).values()]
+    nets = [str(r) for r in _runs_of(SHIPPED[name], runs).values()]
     preds = []
     for i in range(2):
         out = tmp_path / f"pred{i}.h5"

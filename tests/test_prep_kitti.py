@@ -58,14 +58,42 @@ def test_outputs_and_manifest(prepared, synth_kitti_root):
         assert tuple(f.field("image").shape[1:3]) == (80, 256)
         assert f.field("points").shape[1] == 2048
         poses = (prepared / "test_poses.csv").read_text().splitlines()
-        assert len(poses) == len(f) + 1
-        first = poses[1].split(",")
+        assert len(poses) == len(f) + 2  # the test_set line, the header, one row per pair
+        first = poses[2].split(",")
         assert first[0] == f.pair_ids[0]
         np.testing.assert_allclose(np.array(first[1:], float).reshape(4, 4),
                                    f.field("T_cam_pc")[0])
     with PairFile(prepared / "train.h5") as f:
         assert tuple(f.field("image").shape[1:3]) == (88, 296)
         assert list(f.attrs["crop_hw"]) == [80, 256]
+
+
+def test_the_test_set_fingerprint_is_recorded(prepared):
+    """The prep records the test set's fingerprint as test.h5's ``test_set`` attribute and as
+    the first line of test_poses.csv, both equal to the one computed from its content; the
+    CSV still reads with pandas and numpy (``comment="#"``)."""
+    import h5py
+    import pandas as pd
+
+    from corri2p.eval.predictions import checked_test_set, recorded_test_set
+    from corri2p.eval.predictions import test_set_fingerprint as fingerprint
+
+    test = prepared / "test.h5"
+    want = fingerprint(test)
+    with h5py.File(test, "r") as t:  # docs/FORMAT.md's one-liner
+        assert t.attrs["test_set"] == want
+    assert recorded_test_set(test) == want == checked_test_set(test)
+    csv_path = prepared / "test_poses.csv"
+    assert csv_path.read_text().splitlines()[0] == f"# test_set: {want}"
+    poses = pd.read_csv(csv_path, comment="#", float_precision="round_trip")
+    with PairFile(test) as f:
+        assert list(poses["pair_id"]) == f.pair_ids
+        np.testing.assert_array_equal(poses.iloc[:, 1:].to_numpy().reshape(-1, 4, 4),
+                                      f.field("T_cam_pc")[:])
+    T = np.loadtxt(csv_path, delimiter=",", skiprows=2, usecols=range(1, 17))
+    assert T.shape == (len(poses), 16)
+    manifest = json.loads((prepared / "manifest.json").read_text())
+    assert manifest["prep_version"] == 2
 
 
 def test_transform_is_ground_plane(prepared):

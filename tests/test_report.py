@@ -1,7 +1,7 @@
 """The reporting layer: headline tables a reader takes in at a glance (at most 10 columns, fixed
-precision, the protocol once), the full CSVs, the zoo's labels and paper numbers, the README
-results block and the leaderboard page (generated, never stale), and the page in a real
-browser (headless Chromium through selenium)."""
+precision, the protocol once), the full CSVs, the shipped methods' labels and paper numbers,
+the README results block and the leaderboard page (generated, never stale), and the page in a
+real browser (headless Chromium through selenium)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import pytest
 
 from corri2p.eval.results import Entry, load_entries, protocol_of, save_entries, write_run
 from corri2p.eval.score import score_file
-from corri2p.report import write_leaderboards, zoo_display
+from corri2p.report import method_display, write_leaderboards
 from corri2p.report.page import write_page
 from corri2p.report.readme import BEGIN, END, results_block
 from corri2p.report.tables import fmt_num, fmt_pm
@@ -34,19 +34,19 @@ def _md_table(path: Path) -> tuple[list[str], list[list[str]]]:
     return cells[0], cells[2:]
 
 
-def test_zoo_labels_and_paper_numbers():
-    zoo = zoo_display()
-    c = zoo["corri2p"]["paper"]
+def test_shipped_labels_and_paper_numbers():
+    shipped = method_display()
+    c = shipped["corri2p"]["paper"]
     assert c["kitti"]["rte"] == [0.74, 0.65] and c["nuscenes"]["rre"] == [2.65, 1.93]
     assert c["kitti"]["table4"]["size_mb"] == 141.07
     assert c["kitti"]["table5"]["img"] == [0.783, 0.903, 0.838]
-    assert zoo["sampler_sift_iss"]["paper"]["kitti"]["table5"]["pc"] == [0.044, 0.268, 0.076]
-    assert zoo["sampler_random_score"]["paper"]["kitti"]["table2"]["rte"] == [0.94, 0.71]
-    assert zoo["corri2p_n5120"]["paper"]["kitti"]["table3"]["rre"] == [2.72, 1.91]
-    assert zoo["grid_cls_epnp"]["paper"]["kitti"]["table4"]["pose_s"] == 0.04
+    assert shipped["sampler_sift_iss"]["paper"]["kitti"]["table5"]["pc"] == [0.044, 0.268, 0.076]
+    assert shipped["sampler_random_score"]["paper"]["kitti"]["table2"]["rte"] == [0.94, 0.71]
+    assert shipped["corri2p_n5120"]["paper"]["kitti"]["table3"]["rre"] == [2.72, 1.91]
+    assert shipped["grid_cls_epnp"]["paper"]["kitti"]["table4"]["pose_s"] == 0.04
     from corri2p.methods import load_methods
 
-    assert set(zoo) == set(load_methods())  # every zoo method has a label, and no other
+    assert set(shipped) == set(load_methods())  # every shipped method has a label, no other
 
 
 def test_fixed_precision():

@@ -3,7 +3,7 @@ longest last time start first."""
 
 import json
 
-from corri2p.bench.harness import _predict_seconds, longest_first, share_groups
+from corri2p.bench.scheduler import Job, longest_first, predict_seconds, share_groups
 
 
 def _results(tmp_path, times):
@@ -15,11 +15,11 @@ def _results(tmp_path, times):
 
 
 def test_predictions_start_longest_first(tmp_path):
-    seconds = _predict_seconds(_results(tmp_path, {"a": (0.1, 0.1), "b": (0.1, 2.0),
+    seconds = predict_seconds(_results(tmp_path, {"a": (0.1, 0.1), "b": (0.1, 2.0),
                                                    "c": (0.5, 0.0), "d": (float("nan"), 0.0)}))
     assert seconds == {"a": 2.0, "b": 21.0, "c": 5.0}  # no times, or NaN: left out
-    jobs = [(f"predict {n}", n) for n in ("a", "b", "c", "d", "new")]
-    order = [arg for _, arg in longest_first(jobs, seconds, "predict ")]
+    jobs = [Job(f"predict {n}", n, name=n) for n in ("a", "b", "c", "d", "new")]
+    order = [j.arg for j in longest_first(jobs, seconds)]
     assert order == ["d", "new", "b", "c", "a"]  # unknown first (in their order), then by time
 
 
@@ -27,9 +27,9 @@ def test_no_times_keep_the_order(tmp_path):
     for path in (tmp_path / "missing.json", tmp_path / "bad.json"):
         if path.name == "bad.json":
             path.write_text("{not json")
-        assert _predict_seconds(path) == {}
-    jobs = [("predict x", 1), ("predict y", 2)]
-    assert longest_first(jobs, {}, "predict ") == jobs
+        assert predict_seconds(path) == {}
+    jobs = [Job("predict x", 1, name="x"), Job("predict y", 2, name="y")]
+    assert longest_first(jobs, {}) == jobs
 
 
 def test_methods_sharing_a_network_share_a_job():

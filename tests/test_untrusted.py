@@ -146,6 +146,26 @@ def test_a_folder_of_an_older_fingerprint_says_so(prepared, synth_kitti_root, tm
         _reuse(synth_kitti_root, out)
 
 
+def test_a_folder_of_an_older_prep_version_says_so(prepared, synth_kitti_root, tmp_path):
+    """A folder of the same work prepared before the test_set fingerprint was recorded
+    (PREP_VERSION 1: another fingerprint, no ``prep_version``) is prepared again with
+    --overwrite, and gets the attribute."""
+    out = _copy(prepared, tmp_path)
+    manifest = json.loads((out / "manifest.json").read_text())
+    del manifest["prep_version"]
+    manifest["fingerprint"] = "the fingerprint of PREP_VERSION 1"
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    with h5py.File(out / "test.h5", "a") as t:
+        del t.attrs["test_set"]
+    with pytest.raises(Corri2pError, match="prepared by an older corri2p"):
+        _reuse(synth_kitti_root, out)
+    again = kitti.prepare(synth_kitti_root, out, preset=PRESET, workers=0, overrides=FAST,
+                          overwrite=True)
+    assert again.finished and again.processed > 0
+    with h5py.File(out / "test.h5", "r") as t:
+        assert "test_set" in t.attrs
+
+
 def test_an_edited_staging_array_is_redone(synth_kitti_root, tmp_path, capsys):
     out = tmp_path / "out"
     kitti.prepare(synth_kitti_root, out, preset=PRESET, workers=0, overrides=FAST,

@@ -1,27 +1,35 @@
-"""The network zoo: an entry applies only when its config, data fingerprint and network code
-version all match; the shipped zoo is current for the code here."""
+"""The network zoo: an entry applies only when its config, data fingerprint and network
+version match and the code here reproduces its recorded behaviour (its probes): a refactor
+keeps it, a change of what the network computes or how it trains makes it stale."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 from pathlib import Path
 
 import pytest
+import torch
+import yaml
 
 from corri2p.bench import netzoo
+from corri2p.bench.netprobe import compare, probe_network
 from corri2p.bench.netzoo import (
+    NetworkCode,
+    behaviour_record,
     export_entry,
     lookup,
-    network_code_version,
     network_key,
     read_entries,
+    reproduces,
+    source_digest,
     steps_of,
     zoo_layer,
     zoo_spec,
 )
 from corri2p.errors import Corri2pError
-from corri2p.methods import load_method, load_methods
+from corri2p.methods import load_method
 from corri2p.train import build_train_conf, train, train_identity
 from corri2p.train.synthetic import write_synthetic_pairs
 
@@ -30,7 +38,7 @@ TINY = ["model.image_hw=[64,96]", "model.image_encoder.layers=[1,1,1,1]",
         "model.image_encoder.width=8", "model.point_encoder.num_node_a=16",
         "model.point_encoder.num_node_b=16", "model.point_encoder.k_ab=8",
         "model.point_encoder.channels=[8,32,64]", "model.fusion.hidden=32",
-        "model.feature_dim=16", "loss.num_samples=64", "num_points=0", "progress=false",
+        "model.feature_dim=16", "loss.num_samples=64", "num_points=1024", "progress=false",
         "threads=1", "num_workers=0", "epochs=1", "max_steps_per_epoch=2", "batch_size=2",
         "val.every_epochs=0"]
 
@@ -48,33 +56,56 @@ def trained(tmp_path_factory):
     conf = build_train_conf(method.family, "cpu",
                             overrides=[f"data={base / 'pairs'}", f"out={base / 'run'}", *TINY])
     run = train(conf, method.family)
-    identity, code = train_identity(conf), network_code_version(method)
+    identity, code = train_identity(conf), NetworkCode.of(method)
+    record = behaviour_record(code.version, code.digest,
+                              probe_network(run / "model.pt", conf, code.family))
     entry = export_entry(base / "zoo", run, dataset="unit", profile="cpu", network="corri2p",
                          protocol="corrected", family="corri2p", identity=identity,
-                         fingerprint="f" * 64, code_version=code,
+                         fingerprint="f" * 64, behaviour=record,
                          steps=steps_of(identity, 4, 1), train_seconds=1.0,
                          command="python benchmark/zoo.py build --dataset unit")
     return base / "zoo", entry, identity, code
 
 
-def _lookup(root, identity, fingerprint, code):
-    return lookup(root, "unit", "cpu", "corri2p", "corrected", identity, fingerprint, code)
+def _lookup(root, identity, fingerprint, code, memo=None):
+    return lookup(root, "unit", "cpu", "corri2p", "corrected", identity, fingerprint, code, memo)
+
+
+def _edited(code: NetworkCode, tmp_path: Path, **changes) -> NetworkCode:
+    """``code`` after an edit of its source (a docstring of geometry.py in a copy of the
+    package: another source digest) and, with ``changes``, of its family (what it builds,
+    its loss)."""
+    pkg = tmp_path / "corri2p"
+    if not pkg.exists():
+        shutil.copytree(netzoo.PACKAGE, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+        geometry = pkg / "geometry.py"
+        text = geometry.read_text()
+        geometry.write_text(text.replace('"""', '"""An edited docstring.  ', 1) + "\n\n")
+    digest = source_digest(pkg / "methods" / "corri2p.py", pkg)
+    assert digest != code.digest
+    return NetworkCode(dataclasses.replace(code.family, **changes), code.version, digest)
 
 
 def test_entry_records_what_it_is(trained):
     root, entry, identity, code = trained
     meta = json.loads((entry.path / "entry.json").read_text())
-    assert meta["config"] == identity and meta["code_version"] == code
+    assert meta["config"] == identity and meta["version"] == code.version == "1.1"
+    assert meta["source_digest"] == code.digest
     assert meta["data_fingerprint"] == "f" * 64 and meta["steps"] == 2
+    probes = meta["probes"]
+    assert {"img_feat", "pc_feat", "img_score", "pc_score"} <= set(probes["forward"])
+    assert len(probes["training"]["loss"]) == 3 and all(v > 0 for v in probes["training"]["loss"])
     assert meta["command"].startswith("python benchmark/zoo.py build")
     assert meta["sha256"] == netzoo.sha256_file(entry.model)
     assert {p.name for p in entry.path.iterdir()} >= {"model.pt", "log.jsonl", "conf.yaml",
                                                       "entry.json", "model.pt.sha256"}
-    assert entry.path.name == f"corri2p-{network_key(identity, 'f' * 64, code)}"
+    conf = yaml.safe_load((entry.path / "conf.yaml").read_text())
+    assert not set(conf) & {"data", "out"} and conf["lr"] == identity["lr"]  # no machine paths
+    assert entry.path.name == f"corri2p-{network_key(identity, 'f' * 64, code.version)}"
     assert [e.path for e in read_entries(root)] == [entry.path]
 
 
-def test_entry_applies_only_when_config_data_and_code_match(trained):
+def test_entry_applies_only_when_config_data_and_version_match(trained):
     root, entry, identity, code = trained
     found, why = _lookup(root, identity, "f" * 64, code)
     assert found is not None and found.path == entry.path and why == ""
@@ -84,10 +115,80 @@ def test_entry_applies_only_when_config_data_and_code_match(trained):
     assert found is None and "config differs (lr:" in why
     found, why = _lookup(root, identity, "e" * 64, code)
     assert found is None and "trained on other data" in why
-    found, why = _lookup(root, identity, "f" * 64, "0" * 64)
-    assert found is None and "code changed" in why and "make zoo" in why
+    bumped = dataclasses.replace(code, version="1.2")
+    found, why = _lookup(root, identity, "f" * 64, bumped)
+    assert found is None and "network version is 1.1, the code's 1.2" in why
+    assert "make zoo" in why
     found, why = lookup(root, "unit", "cpu", "corri2p", "official", identity, "f" * 64, code)
     assert found is None and "has no corri2p@official" in why
+
+
+def test_a_refactor_keeps_the_entry(trained, tmp_path, capsys):
+    """A docstring and whitespace edit changes the source digest but not what the network
+    computes: its probes reproduce, the entry applies, and the verdict is remembered."""
+    root, entry, identity, code = trained
+    edited = _edited(code, tmp_path)
+    memo = tmp_path / "memo"
+    found, why = _lookup(root, identity, "f" * 64, edited, memo)
+    assert found is not None and why == ""
+    assert "its probes reproduce it" in capsys.readouterr().err
+    assert len(list(memo.iterdir())) == 1
+    found, why = _lookup(root, identity, "f" * 64, edited, memo)  # remembered: no probe
+    assert found is not None and "probes" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("change", ["init", "loss weight", "augmentation", "forward"])
+def test_a_change_of_behaviour_makes_the_entry_stale(trained, tmp_path, monkeypatch, change):
+    """A changed initialisation, loss weight or augmentation moves the training probe; a
+    changed forward moves the forward probe; the entry then does not apply, saying which
+    probe moved."""
+    root, entry, identity, code = trained
+    family = code.family
+    if change == "init":
+        def build(conf):
+            model = family.build(conf)
+            with torch.no_grad():
+                next(model.parameters()).mul_(1.5)
+            return model
+        edited = _edited(code, tmp_path, build=build)
+    elif change == "loss weight":
+        def loss(out, batch, conf, gen):
+            value, parts = family.loss(out, batch, conf, gen)
+            return value * 1.01, parts
+        edited = _edited(code, tmp_path, loss=loss)
+    elif change == "augmentation":
+        from corri2p.train import trainer
+
+        monkeypatch.setattr(trainer, "color_jitter",
+                            lambda img, gen, *a: (img * 0.9).clamp(0, 1))
+        edited = _edited(code, tmp_path)
+    else:
+        def build(conf):
+            model = family.build(conf)
+            forward = model.forward
+            model.forward = lambda batch, generator=None: {
+                k: v * 1.001 if torch.is_tensor(v) and v.is_floating_point() else v
+                for k, v in forward(batch, generator=generator).items()}
+            return model
+        edited = _edited(code, tmp_path, build=build)
+    found, why = _lookup(root, identity, "f" * 64, edited)
+    assert found is None and "does not reproduce it" in why
+    probe = "forward probe" if change == "forward" else "training probe: 'loss' moved"
+    assert probe in why, why
+
+
+def test_probes_compare_by_tolerance():
+    then = {"format": 1, "forward": {"x": [4.0, 1.0, 1.0, 1.0, 0.5]},
+            "training": {"loss": [2.0, 1.9]}}
+    assert compare(then, then) == []
+    near = {"format": 1, "forward": {"x": [4.0, 1.0 + 1e-6, 1.0, 1.0, 0.5]},
+            "training": {"loss": [2.0, 1.9 + 1e-5]}}
+    assert compare(then, near) == []
+    far = {"format": 1, "forward": {"x": [4.0, 1.01, 1.0, 1.0, 0.5], "y": [1.0]},
+           "training": {"loss": [2.0, 1.8]}}
+    why = compare(then, far)
+    assert any("'y' is new" in w for w in why) and any("'x' moved" in w for w in why)
+    assert any("'loss' moved" in w for w in why)
 
 
 def test_damaged_entry_is_refused(trained, tmp_path, capsys):
@@ -109,23 +210,20 @@ def test_damaged_entry_is_refused(trained, tmp_path, capsys):
         read_entries(copy)
 
 
-def test_code_version_follows_the_network_code(tmp_path, monkeypatch):
-    """Editing a file of the network's code (here: a copy of the package) changes the version;
-    the pipelines' code does not."""
-    method = load_method(REPO / "corri2p" / "configs" / "methods" / "corri2p.yaml")
-    before = network_code_version(method)
+def test_source_digest_follows_the_network_code(tmp_path):
+    """The source digest covers the network's code (here: a copy of the package), not the
+    pipelines'."""
+    family = netzoo.PACKAGE / "methods" / "corri2p.py"
+    before = source_digest(family)
     pkg = tmp_path / "corri2p"
     shutil.copytree(netzoo.PACKAGE, pkg, ignore=shutil.ignore_patterns("__pycache__"))
-    monkeypatch.setattr(netzoo, "PACKAGE", pkg)
-    same = network_code_version(type("M", (), {"family": method.family, "family_path": ""}))
-    assert same == before
+    copy = pkg / "methods" / "corri2p.py"
+    assert source_digest(copy, pkg) == before
     (pkg / "methods" / "pipelines.py").write_text("# not network code\n")
-    assert network_code_version(type("M", (), {"family": method.family,
-                                               "family_path": ""})) == before
+    assert source_digest(copy, pkg) == before
     losses = pkg / "losses.py"
     losses.write_text(losses.read_text() + "\n# an edit\n")
-    assert network_code_version(type("M", (), {"family": method.family,
-                                               "family_path": ""})) != before
+    assert source_digest(copy, pkg) != before
 
 
 def test_spec_layers_and_bad_spec(tmp_path):
@@ -146,17 +244,21 @@ def test_spec_layers_and_bad_spec(tmp_path):
 
 
 def test_shipped_zoo_is_current():
-    """Every shipped entry matches the network code here and its sha256: a change to a
-    network's code without `make zoo` fails here (and the harness would not use the entry)."""
+    """Every shipped entry is of this format, matches its sha256 and the network version here,
+    and the code here reproduces its recorded behaviour (at once while the source digest is
+    the recorded one; by its probes otherwise): a change of what a network computes without
+    a version bump and `make zoo` fails here."""
     entries = read_entries(REPO / "zoo")
     assert entries, "the zoo ships no network"
-    families = {m.family.name: m for m in load_methods([]).values()}
+    codes: dict[str, NetworkCode] = {}
     stale = []
     for e in entries:
-        code = network_code_version(families[e.meta["family"]])
-        assert code == netzoo.code_version(netzoo.PACKAGE / "methods" / f"{e.meta['family']}.py")
-        why = netzoo.verify(e, e.meta["config"], e.meta["data_fingerprint"], code)
+        code = codes.setdefault(e.meta["family"], NetworkCode.builtin(e.meta["family"]))
+        why = netzoo.verify(e, e.meta["config"], e.meta["data_fingerprint"], code.version)
+        why = why or reproduces(e.meta, e.model, e.meta["config"], code, None)
         if why:
             stale.append(f"{e.path.name}: {'; '.join(why)}")
         assert e.meta["steps"] > 0 and e.meta["command"].startswith("python benchmark/zoo.py")
+        conf = yaml.safe_load((e.path / "conf.yaml").read_text())
+        assert not set(conf) & {"data", "out"}, f"{e.path}: conf.yaml holds machine paths"
     assert not stale, ("stale zoo entries (rebuild with `make zoo`): " + ", ".join(stale))

@@ -4,20 +4,26 @@ instead of training them, exactly as it uses its own cache.
 An entry is the folder ``zoo/<dataset>/<profile>/<network>-<key>/`` with
 
 - ``model.pt`` (and its ``model.pt.sha256`` record), ``log.jsonl`` (the training log) and
-  ``conf.yaml`` (the training config);
+  ``conf.yaml`` (the training config, without the paths of the machine that trained it);
 - ``entry.json``: the network's name, family and protocol, its training ``config`` (the
   training identity: :func:`corri2p.train.train_identity`), the ``data_fingerprint`` it was
-  trained on (the prep manifest's checksums of ``train.h5`` and ``test.h5``), the
-  ``code_version`` of its network (:func:`network_code_version`), the ``steps`` it was trained,
-  its training seconds, the ``command`` that rebuilds it, the machine it was trained on and the
-  ``sha256`` of ``model.pt``.
+  trained on (:func:`data_fingerprint`), its network ``version`` (:func:`network_version`), its
+  recorded behaviour (``probes``: :mod:`corri2p.bench.netprobe`) and the ``source_digest`` of
+  the code that recorded it, the ``steps`` it was trained, its training seconds, the
+  ``command`` that rebuilds it, the machine it was trained on and the ``sha256`` of
+  ``model.pt``.
 
 ``key`` is the harness's own network key, a hash of the training identity, the data fingerprint
-and the code version, so an entry applies only when all three match; :func:`lookup` says which
-of them differs when none applies. How much each network is trained for the zoo is the zoo's
-spec, ``zoo/zoo.yaml`` (:func:`zoo_layer`): a layer over the network's training config per
+and the network version. An entry applies when all three match, its ``model.pt`` matches its
+sha256, and the code here reproduces its behaviour: at once when the code's source digest is
+the one recorded (the same bytes compute the same), else when its probes, recomputed here,
+agree with the recorded ones (a refactor keeps every entry; a change that moves an output
+makes the entry stale and says which probe moved). That verdict is remembered per (entry,
+source digest) under ``outputs/probes/``, so a changed code is probed once.
+:func:`lookup` says why no entry applies. How much each network is trained for the zoo is the
+zoo's spec, ``zoo/zoo.yaml`` (:func:`zoo_layer`): a layer over the network's training config per
 dataset, profile and ``<network>@<protocol>``; a network it does not name is trained at the
-bench's own budget. ``benchmark/zoo.py`` builds (resumably), checks and lists the zoo.
+bench's own budget. ``benchmark/zoo.py`` builds (resumably), checks, lists and migrates the zoo.
 """
 
 from __future__ import annotations
@@ -27,29 +33,41 @@ import json
 import os
 import platform
 import shutil
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..conf import conf_hash
 from ..errors import Corri2pError
 from ..filehash import record_checksum, sha256_file
+from ..logs import get_logger
 from ..settings import home
 
-__all__ = ["ENTRY_FORMAT", "CODE_FILES", "ZooEntry", "zoo_root", "network_code_version",
-           "code_version", "family_module",
-           "network_key", "zoo_spec", "zoo_layer", "read_entries", "lookup", "verify",
-           "export_entry", "steps_of"]
+if TYPE_CHECKING:
+    from ..methods.config import Method
+    from ..methods.family import Family
 
-ENTRY_FORMAT = 1
+__all__ = ["ENTRY_FORMAT", "CORE_VERSION", "SOURCE_FILES", "ZooEntry", "NetworkCode",
+           "zoo_root", "network_version", "source_digest", "family_module", "network_key",
+           "data_fingerprint", "zoo_spec", "zoo_layer", "read_entries", "lookup", "verify",
+           "behaviour_record", "reproduces", "export_entry", "steps_of"]
+
+log = get_logger(__name__)
+
+ENTRY_FORMAT = 2
+# the version of what every network computes through the suite's core (models, trainer,
+# losses, data feeding); bump it with a change meant to move them (a family's own changes bump
+# its `Family.version`); part of every network's key
+CORE_VERSION = 1
 PACKAGE = Path(__file__).resolve().parent.parent
-# What a network is, besides its config: the code that builds, feeds and trains it. A change
-# to any of these files changes every network's code version (the family module is added per
-# family), so the zoo's entries stop applying until `make zoo` rebuilds them.
-CODE_FILES = ("models", "train", "losses.py", "data/pairs.py", "geometry.py", "exact.py",
-              "methods/networks.py")
+# The code that builds, feeds and trains a network, besides its config. Their bytes (and the
+# family module's) make the source digest: while it is the recorded one, a network's probes
+# need not be recomputed (:func:`reproduces`); a change to them only costs one probe.
+SOURCE_FILES = ("models", "train", "losses.py", "data/pairs.py", "geometry.py", "exact.py",
+                "methods/networks.py")
+# the conf.yaml keys that are the training machine's, not the network's
+_MACHINE_KEYS = ("data", "out", "device", "resume", "progress", "threads", "num_workers")
 
 
 def zoo_root(path: str | Path = "") -> Path:
@@ -57,39 +75,75 @@ def zoo_root(path: str | Path = "") -> Path:
     return Path(path) if path else home() / "zoo"
 
 
-def _code_files(family_module: Path) -> list[Path]:
-    files: list[Path] = []
-    for name in CODE_FILES:
-        p = PACKAGE / name
-        files += sorted(p.rglob("*.py")) if p.is_dir() else [p]
-    return files + [family_module]
-
-
-def family_module(method: Any) -> Path:
+def family_module(method: Method) -> Path:
     """The file of a method's family module (built in or the contributor's)."""
     if method.family_path:
         return Path(method.family_path).resolve()
     return PACKAGE / "methods" / f"{method.family.name}.py"
 
 
-def network_code_version(method: Any) -> str:
-    """sha256 of the code of a method's networks: :func:`code_version` of its family module."""
-    return code_version(family_module(method))
+def network_version(family: Family) -> str:
+    """``<CORE_VERSION>.<family.version>``: what a family's networks compute, as versioned by
+    the developers (part of the network key)."""
+    return f"{CORE_VERSION}.{int(getattr(family, 'version', 1))}"
 
 
-def code_version(family_file: Path) -> str:
-    """sha256 of the files of :data:`CODE_FILES` and the family module ``family_file``, each by
-    path (relative to the package, or the family file's name) and content."""
+def source_digest(family_file: Path, package: Path = PACKAGE) -> str:
+    """sha256 of the files of :data:`SOURCE_FILES` (under ``package``) and the family module
+    ``family_file``, each by path (relative to the package, or the file's name) and content."""
+    files: list[Path] = []
+    for name in SOURCE_FILES:
+        p = package / name
+        files += sorted(p.rglob("*.py")) if p.is_dir() else [p]
     h = hashlib.sha256()
-    for f in _code_files(family_file):
-        rel = f.relative_to(PACKAGE) if f.is_relative_to(PACKAGE) else Path(f.name)
+    for f in [*files, family_file]:
+        rel = f.relative_to(package) if f.is_relative_to(package) else Path(f.name)
         h.update(str(rel).encode() + b"\0" + f.read_bytes() + b"\0")
     return h.hexdigest()
 
 
-def network_key(identity: dict, fingerprint: str, code_version: str) -> str:
+@dataclass(frozen=True)
+class NetworkCode:
+    """The code here of a family's networks: its family, :func:`network_version` and
+    :func:`source_digest`."""
+
+    family: Family
+    version: str
+    digest: str
+
+    @classmethod
+    def of(cls, method: Method) -> NetworkCode:
+        return cls(method.family, network_version(method.family),
+                   source_digest(family_module(method)))
+
+    @classmethod
+    def builtin(cls, family_name: str) -> NetworkCode:
+        from ..methods import load_family
+
+        family = load_family(family_name)
+        return cls(family, network_version(family),
+                   source_digest(PACKAGE / "methods" / f"{family_name}.py"))
+
+
+def network_key(identity: dict, fingerprint: str, version: str) -> str:
     """The key of a trained network: the harness's run folders and the zoo's entries."""
-    return conf_hash({"train": identity, "data": fingerprint, "code": code_version})
+    return conf_hash({"train": identity, "data": fingerprint, "version": version})
+
+
+def data_fingerprint(data: Path) -> str:
+    """What a network depends on of a prepared folder: the prep manifest's checksum of
+    ``train.h5`` and the test set's fingerprint (its pairs and poses, which validation reads;
+    :func:`corri2p.eval.predictions.test_set_fingerprint`), so that an attribute added to
+    ``test.h5`` keeps the networks. A folder made elsewhere: the files' sizes and modification
+    times."""
+    from ..eval.predictions import test_set_fingerprint
+
+    manifest = data / "manifest.json"
+    if manifest.exists() and (data / "test.h5").is_file():
+        sums = json.loads(manifest.read_text())["checksums"]
+        return sums.get("train.h5", "") + ":" + test_set_fingerprint(data / "test.h5")
+    stats = [(data / n).stat() for n in ("train.h5", "test.h5") if (data / n).exists()]
+    return "-".join(f"{st.st_size}:{st.st_mtime_ns}" for st in stats)
 
 
 def zoo_spec(root: Path) -> dict[str, Any]:
@@ -131,11 +185,11 @@ class ZooEntry:
         return f"{self.meta['network']}@{self.meta['protocol']}"
 
 
-def read_entries(root: Path, dataset: str = "", profile: str = "", strict: bool = True
-                 ) -> list[ZooEntry]:
+def read_entries(root: Path, dataset: str = "", profile: str = "", strict: bool = True,
+                 formats: tuple[int, ...] = (ENTRY_FORMAT,)) -> list[ZooEntry]:
     """Every entry under ``root`` (of one dataset / profile when given), in path order. An
-    ``entry.json`` that cannot be read is an error naming it (``strict``), else a warning and
-    the entry is left out."""
+    ``entry.json`` that cannot be read, or of another format than ``formats``, is an error
+    naming it (``strict``), else a warning and the entry is left out."""
     base = root / dataset / profile if dataset and profile else root / dataset if dataset else root
     out = []
     for f in sorted(base.rglob("entry.json")) if base.is_dir() else []:
@@ -144,12 +198,16 @@ def read_entries(root: Path, dataset: str = "", profile: str = "", strict: bool 
                 meta = json.loads(f.read_text())
             except (OSError, json.JSONDecodeError) as e:
                 raise Corri2pError(f"{f}: cannot be read as a zoo entry: {e}") from e
-            if not isinstance(meta, dict) or meta.get("format") != ENTRY_FORMAT:
-                raise Corri2pError(f"{f}: not a zoo entry of format {ENTRY_FORMAT}")
+            if not isinstance(meta, dict) or meta.get("format") not in formats:
+                found = meta.get("format") if isinstance(meta, dict) else None
+                hint = ("; `python benchmark/zoo.py migrate` records its probes"
+                        if found == 1 and ENTRY_FORMAT in formats else "")
+                raise Corri2pError(f"{f}: a zoo entry of format {found}, not "
+                                   f"{' or '.join(map(str, formats))}{hint}")
         except Corri2pError as e:
             if strict:
                 raise
-            print(f"warning: {e}; the entry is not used", file=sys.stderr)
+            log.warning("%s; the entry is not used", e)
             continue
         out.append(ZooEntry(f.parent, meta))
     return out
@@ -166,9 +224,10 @@ def _first_differences(a: Any, b: Any, prefix: str = "", limit: int = 3) -> list
     return [] if a == b else [f"{prefix[:-1]}: {a!r} in the zoo, {b!r} here"]
 
 
-def verify(entry: ZooEntry, identity: dict, fingerprint: str, code_version: str) -> list[str]:
-    """Why ``entry`` does not apply to a network of this training identity, data and code
-    (``[]``: it applies). Its ``model.pt`` must also match the entry's sha256."""
+def verify(entry: ZooEntry, identity: dict, fingerprint: str, version: str) -> list[str]:
+    """Why ``entry`` is not a network of this training identity, data and network version, or
+    its ``model.pt`` not the recorded one (``[]``: it is; whether the code here reproduces it
+    is :func:`reproduces`)."""
     meta, why = entry.meta, []
     if meta.get("config") != identity:
         diffs = _first_differences(meta.get("config"), identity)
@@ -176,10 +235,9 @@ def verify(entry: ZooEntry, identity: dict, fingerprint: str, code_version: str)
     if meta.get("data_fingerprint") != fingerprint:
         why.append("it was trained on other data (data fingerprint "
                    f"{str(meta.get('data_fingerprint'))[:12]}..., here {fingerprint[:12]}...)")
-    if meta.get("code_version") != code_version:
-        why.append("the network's code changed since it was trained (code version "
-                   f"{str(meta.get('code_version'))[:12]}..., now {code_version[:12]}...; "
-                   "rebuild with `make zoo`)")
+    if meta.get("version") != version:
+        why.append(f"its network version is {meta.get('version')}, the code's {version} (an "
+                   "intended change of what the network computes; rebuild with `make zoo`)")
     if not why:
         if not entry.model.is_file():
             why.append(f"{entry.model} is missing")
@@ -188,25 +246,70 @@ def verify(entry: ZooEntry, identity: dict, fingerprint: str, code_version: str)
     return why
 
 
+def behaviour_record(version: str, digest: str, probes: dict[str, Any]) -> dict[str, Any]:
+    """What a trained network records of its behaviour (an entry's keys, a run's
+    ``behaviour.json``)."""
+    return {"version": version, "source_digest": digest, "probes": probes}
+
+
+def reproduces(record: dict[str, Any], model: Path, identity: dict[str, Any],
+               code: NetworkCode, memo: Path | None, label: str = "", force: bool = False
+               ) -> list[str]:
+    """Why the code ``code`` does not reproduce the recorded behaviour ``record``
+    (:func:`behaviour_record`) of the network ``model`` trained with ``identity`` (``[]``: it
+    does). The same source digest reproduces it; otherwise both probes are recomputed and
+    compared (:func:`corri2p.bench.netprobe.compare`), and the verdict is kept in ``memo``
+    (a folder; None: not kept). ``force``: probe even for the same source digest."""
+    from omegaconf import OmegaConf
+
+    if record.get("source_digest") == code.digest and not force:
+        return []
+    if not record.get("probes"):
+        return ["it records no probes of its behaviour"]
+    name = f"{sha256_file(model)[:16]}-{conf_hash(identity)}-{code.digest[:16]}.json"
+    if memo is not None and (memo / name).is_file():
+        try:
+            return list(json.loads((memo / name).read_text())["why"])
+        except (OSError, ValueError, KeyError, TypeError):
+            pass  # a torn memo: probe again
+    from .netprobe import compare, probe_network
+
+    t0 = time.perf_counter()
+    why = compare(record["probes"], probe_network(model, OmegaConf.create(identity),
+                                                  code.family))
+    log.info("%s: the network code changed since it was recorded; its probes %s (%.1f s)",
+             label or model.parent.name,
+             "reproduce it" if not why else "moved: " + why[0], time.perf_counter() - t0)
+    if memo is not None:
+        memo.mkdir(parents=True, exist_ok=True)
+        tmp = memo / f".{name}.{os.getpid()}"
+        tmp.write_text(json.dumps({"why": why, "model": str(model)}) + "\n")
+        os.replace(tmp, memo / name)
+    return [f"the code here does not reproduce it ({w})" for w in why]
+
+
 def lookup(root: Path, dataset: str, profile: str, network: str, protocol: str,
-           identity: dict, fingerprint: str, code_version: str
+           identity: dict, fingerprint: str, code: NetworkCode, memo: Path | None = None
            ) -> tuple[ZooEntry | None, str]:
-    """The entry of ``network`` under ``protocol`` that applies here, or ``(None, why)``: why
-    the zoo's entries of that network do not apply (or that it has none)."""
-    key = network_key(identity, fingerprint, code_version)
+    """The entry of ``network`` under ``protocol`` that applies here (:func:`verify`, then
+    :func:`reproduces`), or ``(None, why)``: why the zoo's entries of that network do not
+    apply (or that it has none)."""
+    key = network_key(identity, fingerprint, code.version)
     folder = root / dataset / profile / f"{network}-{key}"
     candidates = [e for e in read_entries(root, dataset, profile, strict=False)
                   if e.meta.get("network") == network and e.meta.get("protocol") == protocol]
     exact = [e for e in candidates if e.path == folder]
+    first_why: list[str] = []
     for e in exact + [e for e in candidates if e.path != folder]:
-        why = verify(e, identity, fingerprint, code_version)
+        why = verify(e, identity, fingerprint, code.version) or reproduces(
+            e.meta, e.model, identity, code, memo, f"zoo {network}@{protocol}")
         if not why:
             return e, ""
+        first_why = first_why or why
     if not candidates:
         return None, f"the zoo ({root}) has no {network}@{protocol} for {dataset} / {profile}"
     e = (exact or candidates)[0]
-    return None, (f"zoo entry {e.path.name} does not apply: "
-                  + "; ".join(verify(e, identity, fingerprint, code_version)))
+    return None, f"zoo entry {e.path.name} does not apply: " + "; ".join(first_why)
 
 
 def steps_of(identity: dict, num_train_pairs: int, epochs_done: int) -> int:
@@ -219,13 +322,14 @@ def steps_of(identity: dict, num_train_pairs: int, epochs_done: int) -> int:
 
 def export_entry(root: Path, run_dir: Path, *, dataset: str, profile: str, network: str,
                  protocol: str, family: str, identity: dict, fingerprint: str,
-                 code_version: str, steps: int, train_seconds: float | None,
+                 behaviour: dict[str, Any], steps: int, train_seconds: float | None,
                  command: str) -> ZooEntry:
-    """Copy a finished run (``model.pt``, ``log.jsonl``, ``conf.yaml``) into the zoo as an entry
-    (written into a temporary folder and renamed, so an interrupted export leaves no entry)."""
+    """Copy a finished run (``model.pt``, ``log.jsonl``, ``conf.yaml`` without the machine's
+    paths) into the zoo as an entry with its ``behaviour`` (:func:`behaviour_record`), written
+    into a temporary folder and renamed, so an interrupted export leaves no entry."""
     import torch
 
-    key = network_key(identity, fingerprint, code_version)
+    key = network_key(identity, fingerprint, behaviour["version"])
     dest = root / dataset / profile / f"{network}-{key}"
     tmp = dest.with_name(dest.name + ".partial")
     if tmp.exists():
@@ -235,12 +339,15 @@ def export_entry(root: Path, run_dir: Path, *, dataset: str, profile: str, netwo
         if not (run_dir / name).is_file():
             shutil.rmtree(tmp)
             raise Corri2pError(f"{run_dir}: no {name}; is the run finished?")
-        shutil.copy2(run_dir / name, tmp / name)
+        if name == "conf.yaml":
+            portable_conf(run_dir / name, tmp / name)
+        else:
+            shutil.copy2(run_dir / name, tmp / name)
     record_checksum(tmp / "model.pt")
     meta = {
         "format": ENTRY_FORMAT, "network": network, "family": family, "protocol": protocol,
         "dataset": dataset, "profile": profile, "config": identity,
-        "data_fingerprint": fingerprint, "code_version": code_version, "steps": int(steps),
+        "data_fingerprint": fingerprint, **behaviour, "steps": int(steps),
         "train_seconds": train_seconds, "command": command,
         "sha256": sha256_file(tmp / "model.pt"),
         "size_bytes": (tmp / "model.pt").stat().st_size,
@@ -248,11 +355,29 @@ def export_entry(root: Path, run_dir: Path, *, dataset: str, profile: str, netwo
                        "torch": torch.__version__},
         "exported": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
-    (tmp / "entry.json").write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n")
+    write_entry(tmp, meta)
     if dest.exists():
         shutil.rmtree(dest)
     os.replace(tmp, dest)
     return ZooEntry(dest, meta)
+
+
+def write_entry(folder: Path, meta: dict[str, Any]) -> None:
+    """``entry.json`` of ``meta`` into ``folder`` (atomically)."""
+    tmp = folder / ".entry.json.tmp"
+    tmp.write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n")
+    os.replace(tmp, folder / "entry.json")
+
+
+def portable_conf(src: Path, dest: Path) -> None:
+    """A run's ``conf.yaml`` without the keys of the machine that trained it (its data and
+    run folders, device, threads), which the entry's ``config`` never held."""
+    from omegaconf import OmegaConf
+
+    conf = OmegaConf.to_container(OmegaConf.load(src), resolve=True)
+    for k in _MACHINE_KEYS:
+        conf.pop(k, None)  # type: ignore[union-attr]
+    dest.write_text(OmegaConf.to_yaml(OmegaConf.create(conf)))
 
 
 def _cpu_name() -> str:

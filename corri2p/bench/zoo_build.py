@@ -9,33 +9,49 @@ exported, and an interrupted run resumes from its last epoch's checkpoint.
 
 from __future__ import annotations
 
+import json
 import shlex
 import shutil
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from omegaconf import OmegaConf
 
 from ..errors import Corri2pError
+from ..logs import get_logger
 from ..settings import outputs_dir
 from ..train import train_identity
+from .netcache import NetworkRun, reusable_model, run_folder, train_job, train_job_of
+from .netcache import train_seconds as _train_seconds
+from .netcache import train_steps as _train_steps
 from .netzoo import (
+    ENTRY_FORMAT,
     PACKAGE,
-    code_version,
+    NetworkCode,
+    behaviour_record,
+    data_fingerprint,
     export_entry,
     lookup,
-    network_code_version,
     network_key,
+    portable_conf,
     read_entries,
+    reproduces,
     verify,
+    write_entry,
     zoo_root,
     zoo_spec,
 )
+from .scheduler import Job, run_jobs, stage_line
 
-__all__ = ["ZooItem", "zoo_items", "build_zoo", "check_zoo"]
+if TYPE_CHECKING:
+    from ..methods.config import Method
+
+__all__ = ["ZooItem", "zoo_items", "build_zoo", "check_zoo", "migrate_zoo"]
+
+log = get_logger(__name__)
 
 
 @dataclass
@@ -46,10 +62,10 @@ class ZooItem:
     profile: str
     network: str
     protocol: str
-    method: Any
+    method: Method
     tconf: Any
     fingerprint: str
-    code_version: str
+    code: NetworkCode
     data: Path
 
     @property
@@ -58,21 +74,14 @@ class ZooItem:
 
     @property
     def key(self) -> str:
-        return network_key(train_identity(self.tconf), self.fingerprint, self.code_version)
+        return network_key(train_identity(self.tconf), self.fingerprint, self.code.version)
 
 
 def zoo_items(root: Path, datasets: Sequence[str] = (), overrides: Sequence[str] = ()
               ) -> list[ZooItem]:
     """The networks of the zoo's spec, each with the training config the zoo gives it (data
     generated and prepared first where missing)."""
-    from .harness import (
-        _data_fingerprint,
-        _layer,
-        build_bench_conf,
-        plan_benchmark,
-        prepare_dataset,
-        zoo_train_conf,
-    )
+    from .harness import _layer, build_bench_conf, plan_benchmark, prepare_dataset, zoo_train_conf
 
     spec = zoo_spec(root)
     if not spec.get("datasets"):
@@ -91,14 +100,14 @@ def zoo_items(root: Path, datasets: Sequence[str] = (), overrides: Sequence[str]
                                f"{ds.get('bench')!r} runs dataset {conf.dataset!r}")
         plan = plan_benchmark(conf)
         data = prepare_dataset(conf)
-        fingerprint = _data_fingerprint(data)
+        fingerprint = data_fingerprint(data)
         seen: set[str] = set()
         for m in plan.methods:
             for role in m.networks():
                 name = m.network_name(role)
                 tconf = zoo_train_conf(spec, conf, m, role, str(data), _layer(conf.net, name))
                 item = ZooItem(dataset, conf.profile, name, m.protocol, m, tconf, fingerprint,
-                               network_code_version(m), data)
+                               NetworkCode.of(m), data)
                 if item.key not in seen:
                     seen.add(item.key)
                     items.append(item)
@@ -114,51 +123,38 @@ def build_zoo(root: Path | str = "", datasets: Sequence[str] = (), jobs: int = 2
     """Train what the zoo lacks and export it (module doc); returns one line per network."""
     from tqdm import tqdm
 
-    from .harness import (
-        _reusable_model,
-        _run_folder,
-        _run_jobs,
-        _train_job,
-        _train_seconds,
-        _train_steps,
-    )
-
     root = zoo_root(root)
     items = zoo_items(root, datasets, overrides)
     lines, todo = [], []
     current: dict[tuple, Path] = {}  # (dataset, profile, network, protocol) -> current entry
     for item in items:
         entry, _ = lookup(root, item.dataset, item.profile, item.network, item.protocol,
-                          train_identity(item.tconf), item.fingerprint, item.code_version)
-        run_dir = _run_folder(outputs_dir() / item.dataset / item.profile / "networks",
-                              item.network, item.key)
+                          train_identity(item.tconf), item.fingerprint, item.code,
+                          outputs_dir() / "probes")
+        run_dir = run_folder(outputs_dir() / item.dataset / item.profile / "networks",
+                             item.network, item.key)
+        net = NetworkRun(run_dir, item.key, item.tconf, item.method, item.label)
         if entry is not None:
             current[_slot(item)] = entry.path
             lines.append(f"{item.label}: in the zoo ({entry.path.name})")
-        elif (run_dir / "model.pt").is_file() and _reusable_model(run_dir):
+        elif (run_dir / "model.pt").is_file() and reusable_model(net, outputs_dir() / "probes"):
             lines.append(f"{item.label}: trained ({run_dir}); exporting")
-            todo.append((item, run_dir, False))
+            todo.append((item, net, False))
         else:
             lines.append(f"{item.label}: to train ({run_dir})"
                          + (", resuming" if (run_dir / "checkpoint.pt").is_file() else ""))
-            todo.append((item, run_dir, True))
+            todo.append((item, net, True))
     if dry_run:
         return lines + _prune(root, current, dry_run=True)
-    jobs_ = []
-    for item, run_dir, train in todo:
-        if not train:
-            continue
-        run_dir.parent.mkdir(parents=True, exist_ok=True)
-        if run_dir.exists() and not (run_dir / "checkpoint.pt").is_file():
-            shutil.rmtree(run_dir)
-        jobs_.append((f"train {item.label}", (item.method.ref(), OmegaConf.merge(
-            item.tconf, {"out": str(run_dir), "resume": run_dir.exists(),
-                         "progress": jobs <= 1}))))
+    conf = OmegaConf.create({"overwrite": False, "device": "cpu", "jobs": jobs})
+    jobs_ = [Job(f"train {item.label}", train_job_of(net, conf)) for item, net, train in todo
+             if train]
     bar = tqdm(total=len(jobs_), desc="zoo", unit="network", dynamic_ncols=True,
                file=sys.stderr, disable=None)
-    _run_jobs(_train_job, jobs_, jobs, bar)
+    run_jobs(train_job, jobs_, jobs, bar, stage_line(bar))
     bar.close()
-    for item, run_dir, _ in todo:
+    for item, net, _ in todo:
+        run_dir = net.folder
         steps = _train_steps(item.tconf, run_dir, item.data)
         if not steps:
             raise Corri2pError(f"{run_dir}: its training log or {item.tconf.train_file} cannot "
@@ -167,7 +163,8 @@ def build_zoo(root: Path | str = "", datasets: Sequence[str] = (), jobs: int = 2
                              network=item.network, protocol=item.protocol,
                              family=item.method.family.name,
                              identity=train_identity(item.tconf),
-                             fingerprint=item.fingerprint, code_version=item.code_version,
+                             fingerprint=item.fingerprint,
+                             behaviour=json.loads((run_dir / "behaviour.json").read_text()),
                              steps=steps,
                              train_seconds=_train_seconds(run_dir), command=_command(item))
         current[_slot(item)] = entry.path
@@ -198,22 +195,104 @@ def _prune(root: Path, current: dict[tuple, Path], dry_run: bool = False) -> lis
     return lines
 
 
-def check_zoo(root: Path | str = "", datasets: Sequence[str] = ()) -> tuple[list[str], bool]:
-    """Each entry of the zoo against the code and (where prepared) the data here: one line per
-    entry and per network of the spec without one; ``ok`` is False when an entry is stale."""
+def _builtin_code(e: Any, memo: dict[str, NetworkCode]) -> NetworkCode:
+    family = e.meta.get("family", "")
+    if not (PACKAGE / "methods" / f"{family}.py").is_file():
+        raise Corri2pError(f"{e.path / 'entry.json'}: family {family!r} is not built in (the "
+                           "zoo ships built-in families' networks only)")
+    if family not in memo:
+        memo[family] = NetworkCode.builtin(family)
+    return memo[family]
+
+
+def check_zoo(root: Path | str = "", datasets: Sequence[str] = (), probe: bool = False,
+              record: bool = False) -> tuple[list[str], bool]:
+    """Each entry of the zoo against the code here: its network version, its ``model.pt``
+    against its sha256, and its recorded behaviour (:func:`corri2p.bench.netzoo.reproduces`;
+    ``probe``: recompute its probes even where the code's source digest is the recorded one).
+    ``record``: write the code's source digest into each current entry whose probes the
+    changed code reproduced, so that later runs need not probe it (commit the entries then).
+    One line per entry; ``ok`` is False when an entry is stale."""
     root = zoo_root(root)
-    lines, ok = [], True
+    lines, ok, codes = [], True, {}
     for e in read_entries(root):
         if datasets and e.meta.get("dataset") not in datasets:
             continue
-        family = e.meta.get("family", "")
-        if not (PACKAGE / "methods" / f"{family}.py").is_file():
-            raise Corri2pError(f"{e.path / 'entry.json'}: family {family!r} is not built in (the "
-                               "zoo ships built-in families' networks only)")
-        code = code_version(PACKAGE / "methods" / f"{family}.py")
-        why = verify(e, e.meta["config"], e.meta["data_fingerprint"], code)
+        code = _builtin_code(e, codes)
+        why = verify(e, e.meta["config"], e.meta["data_fingerprint"], code.version)
+        same = e.meta.get("source_digest") == code.digest
+        if not why:
+            why = reproduces(e.meta, e.model, e.meta["config"], code,
+                             None if probe else outputs_dir() / "probes",
+                             force=probe)
         ok &= not why
         size = e.meta.get("size_bytes", 0) / 1e6
+        state = ("current (" + ("its code unchanged" if same and not probe else
+                                "its probes reproduce") + ")")
+        if record and not why and not same:
+            write_entry(e.path, {**e.meta, "source_digest": code.digest})
+            state += "; source digest recorded"
         lines.append(f"{e.path.relative_to(root)}: {e.meta['steps']} steps, {size:.1f} MB: "
-                     + ("; ".join(why) if why else "current"))
+                     + ("; ".join(why) if why else state))
     return lines, ok
+
+
+def migrate_zoo(root: Path | str = "", overrides: Sequence[str] = (),
+                recorded: dict[str, Any] | None = None) -> list[str]:
+    """Give every entry of format 1 (valid by its code's bytes) its recorded behaviour, without
+    retraining, on its data (the prepared ``train.h5`` here must be the one it was trained
+    on): compute its probes, record its network version, source digest and the data
+    fingerprint of today's definition, drop the machine's paths from its ``conf.yaml``, and
+    rename its folder to its new key. One line per entry.
+
+    The probes must describe the code that trained it: either this code is that code (its
+    recorded code version is this code's source digest), or ``recorded`` holds them (entry
+    folder name -> probes, computed by :func:`corri2p.bench.netprobe.probe_network` on a
+    checkout of the commit that trained it), and the probes of the code here must agree with
+    them (a refactor since then keeps the entry; a change of behaviour refuses it)."""
+    from .harness import build_bench_conf, prepare_dataset
+
+    root = zoo_root(root)
+    spec = zoo_spec(root)
+    lines, codes, data = [], {}, {}
+    for e in read_entries(root, formats=(1,)):
+        meta = dict(e.meta)
+        code = _builtin_code(e, codes)
+        then = (recorded or {}).get(e.path.name)
+        if then is None and meta.get("code_version") != code.digest:
+            raise Corri2pError(f"{e.path}: trained by other code (code version "
+                               f"{str(meta.get('code_version'))[:12]}..., here "
+                               f"{code.digest[:12]}...): migrate it on the commit that trained "
+                               "it, or pass the probes computed there (--probes FILE)")
+        ds = meta["dataset"]
+        if ds not in data:
+            preset = ((spec.get("datasets") or {}).get(ds) or {}).get("bench", "default")
+            data[ds] = prepare_dataset(build_bench_conf(preset, list(overrides)))
+        sums = json.loads((data[ds] / "manifest.json").read_text())["checksums"]
+        if not str(meta["data_fingerprint"]).startswith(sums["train.h5"]):
+            raise Corri2pError(f"{e.path}: trained on another train.h5 than {data[ds]}'s "
+                               "(on another CPU class? docs/REPRODUCIBILITY.md)")
+        from omegaconf import OmegaConf
+
+        from .netprobe import compare, probe_network
+
+        probes = probe_network(e.model, OmegaConf.create(meta["config"]), code.family)
+        if then is not None:
+            moved = compare(then, probes)
+            if moved:
+                raise Corri2pError(f"{e.path}: the code here does not reproduce the probes of "
+                                   f"the code that trained it ({moved[0]})")
+            probes = then
+        meta.pop("code_version")
+        meta.update(format=ENTRY_FORMAT, data_fingerprint=data_fingerprint(data[ds]),
+                    **behaviour_record(code.version, code.digest, probes))
+        write_entry(e.path, meta)
+        portable_conf(e.path / "conf.yaml", e.path / "conf.yaml")
+        key = network_key(meta["config"], meta["data_fingerprint"], code.version)
+        dest = e.path.with_name(f"{meta['network']}-{key}")
+        if dest != e.path:
+            e.path.rename(dest)
+        lines.append(f"{e.path.relative_to(root)} -> {dest.name}: probes recorded "
+                     f"({len(probes['forward'])} outputs, {len(probes['training']['loss'])} "
+                     "training steps" + (", reproduced by the code here" if then else "") + ")")
+    return lines or ["no entry of format 1"]

@@ -5,7 +5,8 @@ top-level function ``process(task, params) -> list[pair]`` that may raise
 :class:`~corri2p.errors.InputError` for bad input. The engine
 
 1. refuses to touch an output folder holding different work unless ``overwrite`` (the
-   fingerprint covers the parameters, the task list and the pair format version), and reuses a
+   fingerprint covers the parameters, the task list, the pair format version and
+   :data:`PREP_VERSION`), and reuses a
    finished one only after verifying its files against the manifest (:func:`verify_outputs`);
 2. runs the tasks of this shard in a process pool (or in-process with ``workers=0``), writing
    each task's result atomically to ``OUT/.staging/<task id>.npz`` (or a ``.skip.json`` with the
@@ -14,8 +15,10 @@ top-level function ``process(task, params) -> list[pair]`` that may raise
    where it stopped (a staged file that does not read back is redone). Any other exception is
    a bug: it stops the run with its traceback;
 3. once every task of every shard is staged, assembles ``train.h5`` / ``test.h5`` in task order
-   (so output never depends on worker count, shard count or completion order), writes
-   ``test_poses.csv`` and ``manifest.json``, and removes the staging folder.
+   (so output never depends on worker count, shard count or completion order), records the
+   test set's fingerprint (``test_set``: attribute of ``test.h5``, first line of
+   ``test_poses.csv``), writes ``test_poses.csv`` and ``manifest.json``, and removes the
+   staging folder.
 
 Every random choice of a task must be seeded from ``(seed, pair_id)`` so that a task's result is
 a pure function of its inputs.
@@ -43,14 +46,21 @@ from tqdm import tqdm
 
 from .. import __version__
 from ..errors import Corri2pError, InputError
-from ..filehash import sha256_file
+from ..filehash import sha256_file, test_set_digest
+from ..logs import get_logger
 from .pairs import FIELDS, FORMAT_VERSION, PairWriter
 
 __all__ = ["Task", "PrepResult", "run_prep", "run_preset_prep", "SkippedFramesError",
            "Filtered", "verify_outputs"]
 
 STAGING = ".staging"
+# what a prepared folder holds beyond the pair format; part of the fingerprint, so a folder of
+# an older version is prepared again. 2: test.h5's ``test_set`` attribute and the
+# ``# test_set: <fingerprint>`` first line of test_poses.csv
+PREP_VERSION = 2
 ARRAY_FIELDS = [name for name, (dtype, _) in FIELDS.items() if dtype is not None]
+
+log = get_logger(__name__)
 
 
 @dataclass(frozen=True)
@@ -278,17 +288,19 @@ def verify_outputs(out: Path, manifest: Mapping[str, Any], full: bool = False) -
                                "again")
 
 
-def _older_scheme(old: Mapping[str, Any], params: Mapping[str, Any]) -> bool:
-    """The folder's manifest ``old`` says it was prepared with these parameters by a corri2p
-    whose fingerprint did not cover the task list and format version yet (no
-    ``tasks_digest``)."""
-    return "tasks_digest" not in old and old.get("params") == json.loads(
-        json.dumps(params, default=str))
+def _older_scheme(old: Mapping[str, Any], params: Mapping[str, Any],
+                  tasks_digest: str | None = None) -> bool:
+    """The folder's manifest ``old`` says it was prepared with these parameters by an older
+    corri2p: one whose fingerprint did not cover the task list and format version yet (no
+    ``tasks_digest``), or one of the same tasks but another pair format or
+    :data:`PREP_VERSION`."""
+    return old.get("params") == json.loads(json.dumps(params, default=str)) and (
+        "tasks_digest" not in old or old["tasks_digest"] == tasks_digest)
 
 
 def _check_output_folder(out: Path, fingerprint: str, overwrite: bool, verify: str = "quick",
-                         retry_skips: bool = False, params: Mapping[str, Any] | None = None
-                         ) -> bool:
+                         retry_skips: bool = False, params: Mapping[str, Any] | None = None,
+                         tasks_digest: str | None = None) -> bool:
     """Return True if ``out`` already holds the finished, verified result of exactly this work
     (with ``retry_skips``, also one that skipped no frame)."""
     if out.exists() and not out.is_dir():
@@ -316,21 +328,19 @@ def _check_output_folder(out: Path, fingerprint: str, overwrite: bool, verify: s
         except Corri2pError:
             if not overwrite:
                 raise
-            print(f"{out}: the prepared files do not match their manifest; preparing again",
-                  file=sys.stderr)
+            log.info("%s: the prepared files do not match their manifest; preparing again", out)
         else:
             if not (retry_skips and changed):
                 return True
-            print(f"{out}: the input of {len(changed)} skipped frame(s) changed "
-                  f"({changed[0]['file']}); preparing again to retry them", file=sys.stderr)
+            log.info("%s: the input of %d skipped frame(s) changed (%s); preparing again to "
+                     "retry them", out, len(changed), changed[0]["file"])
         _clear_outputs(out)
         return False
     if existing is None or existing == fingerprint:
         return False
-    older = done is not None and _older_scheme(done, params or {})
+    older = done is not None and _older_scheme(done, params or {}, tasks_digest)
     if overwrite:
-        print(f"{out}: holds prepared data of other parameters or inputs; replacing it",
-              file=sys.stderr)
+        log.info("%s: holds prepared data of other parameters or inputs; replacing it", out)
     else:
         raise Corri2pError(
             f"{out}: prepared by an older corri2p (its fingerprint or pair format changed); "
@@ -385,6 +395,9 @@ def _execute(
                 for fut in finished:
                     done(fut.result())
     bar.close()
+    if tasks:
+        log.info("%s: %d frames processed in %.1f s (%d skipped)", desc, len(results),
+                 time.perf_counter() - t0, sum(r[2] is not None for r in results))
     return results
 
 
@@ -400,8 +413,7 @@ def _load_staged(f: Path, task: Task, redo: Callable[[Task], None]) -> Any:
         except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError):
             if attempt:
                 raise
-            print(f"{f}: a staged result that does not read back; its frame is redone",
-                  file=sys.stderr)
+            log.info("%s: a staged result that does not read back; its frame is redone", f)
             f.unlink(missing_ok=True)
             redo(task)
             if not f.exists():  # the redone frame was skipped or filtered this time
@@ -416,6 +428,8 @@ def _assemble(out: Path, staging: Path, tasks: Sequence[Task], attrs: Mapping[st
     for split in sorted({t.split for t in tasks}):
         writer: PairWriter | None = None
         n = 0
+        ids: list[str] = []
+        poses: list[np.ndarray] = []  # of the test split: its test_set fingerprint
         for task in tasks:
             if task.split != split:
                 continue
@@ -435,8 +449,13 @@ def _assemble(out: Path, staging: Path, tasks: Sequence[Task], attrs: Mapping[st
                 writer.append({name: z[name][i] for name in ARRAY_FIELDS}
                               | {"pair_id": str(z["pair_id"][i]),
                                  "source": str(z["source"][i])})
+                if split == "test":
+                    ids.append(str(z["pair_id"][i]))
+                    poses.append(z["T_cam_pc"][i])
                 n += 1
         if writer is not None:
+            if split == "test":
+                writer.attrs["test_set"] = test_set_digest(ids, np.asarray(poses))
             writer.close()
         counts[split] = n
     return counts
@@ -454,6 +473,7 @@ def _write_test_poses(out: Path) -> Path | None:
     csv_path = out / "test_poses.csv"
     tmp = csv_path.with_name(csv_path.name + ".partial")
     with open(tmp, "w", newline="") as fh:
+        fh.write(f"# test_set: {test_set_digest(ids, T)}\n")  # readers: comment="#"
         w = csv.writer(fh)
         w.writerow(["pair_id"] + [f"T_cam_pc_{r}{c}" for r in range(4) for c in range(4)])
         for pid, M in zip(ids, T):
@@ -510,17 +530,18 @@ def run_prep(
     if len(set(ids)) != len(ids):
         raise Corri2pError("duplicate task ids")
     # what shapes the output: the parameters, every task (so another sequence list is other
-    # work) and the pair format
+    # work), the pair format and what else a prepared folder holds (PREP_VERSION)
     tasks_digest = hashlib.sha256(json.dumps([[t.task_id, t.split] for t in tasks]).encode()
                                   ).hexdigest()
     fingerprint = params_fingerprint({"params": params, "format_version": FORMAT_VERSION,
-                                      "tasks": tasks_digest})
+                                      "prep_version": PREP_VERSION, "tasks": tasks_digest})
     if verify not in ("quick", "full"):
         raise Corri2pError(f"verify must be 'quick' or 'full', not {verify!r}")
-    if _check_output_folder(out, fingerprint, overwrite, verify, retry_skips, params):
+    if _check_output_folder(out, fingerprint, overwrite, verify, retry_skips, params,
+                            tasks_digest):
         manifest = json.loads((out / "manifest.json").read_text())
-        print(f"{out}: already prepared with these parameters "
-              f"({manifest['counts']}); nothing to do", file=sys.stderr)
+        log.info("%s: already prepared with these parameters (%s); nothing to do", out,
+                 manifest["counts"])
         result = PrepResult(out, manifest["counts"], manifest["skipped"], True,
                             time.perf_counter() - t0)
         if result.skipped and not allow_skips:
@@ -541,16 +562,14 @@ def run_prep(
         if not (pid.isdigit() and Path(f"/proc/{pid}").exists()):
             stale.unlink(missing_ok=True)
     for bad in _drop_unreadable_staging(staging):
-        print(f"{bad}: a staged result that does not read back; its frame is redone",
-              file=sys.stderr)
+        log.info("%s: a staged result that does not read back; its frame is redone", bad)
 
     if workers is None:
         workers = os.cpu_count() or 1
     mine = [t for i, t in enumerate(tasks) if i % num_shards == shard_index]
     todo = [t for t in mine if not _is_staged(staging, t)]
     if len(todo) < len(mine):
-        print(f"resuming: {len(mine) - len(todo)} of {len(mine)} frames already done",
-              file=sys.stderr)
+        log.info("resuming: %d of %d frames already done", len(mine) - len(todo), len(mine))
     shard_desc = desc if num_shards == 1 else f"{desc} [shard {shard_index + 1}/{num_shards}]"
     t_process = time.perf_counter()
     _execute(process, todo, params, staging, workers, shard_desc)
@@ -561,9 +580,8 @@ def run_prep(
     for f in sorted(staging.glob("*.skip.json")):
         skipped.append(json.loads(f.read_text()))
     if missing:
-        print(f"shard {shard_index + 1}/{num_shards} done; {len(missing)} frames belong to "
-              "other shards. Run without --num-shards once all shards finished to merge.",
-              file=sys.stderr)
+        log.info("shard %d/%d done; %d frames belong to other shards. Run without --num-shards "
+                 "once all shards finished to merge.", shard_index + 1, num_shards, len(missing))
         return PrepResult(out, {}, skipped, False, time.perf_counter() - t0)
 
     filtered: dict[str, int] = {}
@@ -583,6 +601,7 @@ def run_prep(
         "fingerprint": fingerprint,
         "params": params,
         "format_version": FORMAT_VERSION,
+        "prep_version": PREP_VERSION,
         "tasks_digest": tasks_digest,
         "inputs": inputs,
         "counts": counts,
@@ -598,7 +617,7 @@ def run_prep(
     os.replace(tmp, out / "manifest.json")
     shutil.rmtree(staging, ignore_errors=True)
     for s in skipped:
-        print(f"skipped: {s['file']}: {s['reason']}", file=sys.stderr)
+        log.info("skipped: %s: %s", s["file"], s["reason"])
     if not any(counts.values()):
         raise Corri2pError(f"{out}: no pair was kept (filtered: {filtered or 'none'}; "
                            f"skipped: {len(skipped)}); see {out / 'manifest.json'}")

@@ -37,9 +37,10 @@ import h5py
 import numpy as np
 
 from ..errors import InputError
+from ..filehash import test_set_digest
 
 __all__ = ["PREDICTIONS_VERSION", "Predictions", "read_predictions", "write_predictions",
-           "test_set_fingerprint", "restrict"]
+           "test_set_fingerprint", "recorded_test_set", "checked_test_set", "restrict"]
 
 PREDICTIONS_VERSION = 1
 SCALARS = {"valid": np.bool_, "time_net_s": np.float64, "time_solver_s": np.float64,
@@ -76,12 +77,12 @@ def restrict(pred: Predictions, pair_ids: list[str]) -> Predictions:
 
 
 def test_set_fingerprint(test_file: str | Path) -> str:
-    """The identity of a test set: sha256 (hex) of its pair ids, each followed by a newline
-    (UTF-8), then its frozen poses ``T_cam_pc`` as little-endian float64 in C order. A
-    predictions file carries it as the ``test_set`` attribute (docs/FORMAT.md computes it with
-    plain h5py); a file of another test set (other pairs or other poses) has another one."""
-    import hashlib
-
+    """The identity of a test set, from its content only: sha256 (hex) of its pair ids, each
+    followed by a newline (UTF-8), then its frozen poses ``T_cam_pc`` as little-endian float64
+    in C order (:func:`corri2p.filehash.test_set_digest`); no attribute is hashed, so the
+    recorded one (:func:`recorded_test_set`) does not change it. A predictions file carries it
+    as the ``test_set`` attribute (docs/FORMAT.md computes it with plain h5py); a file of
+    another test set (other pairs or other poses) has another one."""
     test_file = Path(test_file)
     try:
         with h5py.File(test_file, "r") as t:
@@ -89,9 +90,34 @@ def test_set_fingerprint(test_file: str | Path) -> str:
             T = np.asarray(t["T_cam_pc"][:], dtype="<f8")
     except (OSError, KeyError) as e:
         raise InputError(test_file, f"not a readable test pair file ({e})") from None
-    h = hashlib.sha256("".join(f"{i}\n" for i in ids).encode())
-    h.update(np.ascontiguousarray(T).tobytes())
-    return h.hexdigest()
+    return test_set_digest(ids, T)
+
+
+def recorded_test_set(test_file: str | Path) -> str | None:
+    """The ``test_set`` root attribute the prep recorded in ``test_file`` (its
+    :func:`test_set_fingerprint` when written), or None for a file without one."""
+    test_file = Path(test_file)
+    try:
+        with h5py.File(test_file, "r") as t:
+            value = t.attrs.get("test_set")
+    except OSError as e:
+        raise InputError(test_file, f"not a readable test pair file ({e})") from None
+    if value is None:
+        return None
+    return value.decode() if isinstance(value, bytes) else str(value)
+
+
+def checked_test_set(test_file: str | Path) -> str:
+    """:func:`test_set_fingerprint` of ``test_file``, refusing (:class:`InputError` naming the
+    file) one whose recorded ``test_set`` disagrees with its content: pairs or poses changed
+    after the prep (a tampered or stale file)."""
+    want = test_set_fingerprint(test_file)
+    have = recorded_test_set(test_file)
+    if have is not None and have != want:
+        raise InputError(test_file, f"its recorded test_set ({have[:12]}...) is not the "
+                         f"fingerprint of its pairs and poses ({want[:12]}...): the file was "
+                         "changed after it was prepared; prepare it again")
+    return want
 
 
 def write_predictions(path: str | Path, rows: list[Mapping[str, Any]],

@@ -34,7 +34,7 @@ import pandas as pd
 from .. import jsonio
 from ..errors import Corri2pError, InputError
 from ..filehash import sha256_file
-from .predictions import read_predictions, test_set_fingerprint
+from .predictions import checked_test_set, read_predictions
 from .score import Scores, score_predictions
 
 __all__ = ["Entry", "load_entries", "save_entries", "read_run", "write_run", "submit",
@@ -249,17 +249,18 @@ def submit(folder: str | Path, predictions: str | Path, test_file: str | Path, n
     ``submissions.json``.
 
     The file must carry the ``test_set`` attribute of ``test_file``
-    (:func:`~corri2p.eval.predictions.test_set_fingerprint`): a file of another test set
+    (:func:`~corri2p.eval.predictions.checked_test_set`: its fingerprint, and a test file
+    whose recorded one disagrees with its content is refused): a file of another test set
     (other pairs, other frozen poses) is refused, as is a folder whose harness run used
     another test set. ``reserved``: names taken by methods (a submission cannot take one).
     """
     folder, predictions, test_file = Path(folder), Path(predictions), Path(test_file)
     slug = _slug(name)
     if slug in reserved:
-        raise Corri2pError(f"--name {name!r}: {slug!r} is the name of a method of the zoo; "
+        raise Corri2pError(f"--name {name!r}: {slug!r} is the name of a shipped method; "
                            "choose another")
     pred = read_predictions(predictions)
-    want = test_set_fingerprint(test_file)
+    want = checked_test_set(test_file)
     have = pred.attrs.get("test_set")
     if have is None:
         raise InputError(predictions, "no test_set attribute: a submission must name its test "

@@ -6,9 +6,11 @@ placeholder). An estimate that is not a rigid transform
 (:func:`corri2p.metrics.pose_defects`: scaled, sheared, reflected, a wrong bottom row, not
 finite) is a failure too, counted by reason in ``summary["malformed_poses"]``; a file whose
 every estimate is malformed is refused. Predictions for pair ids that are not in the test file
-are an error (a predictions file of another test set). Grid fields are scored on the grid of
-their ``grid_stride``, which must tile the test image, match ``img_overlap``'s shape, and hold
-every ``corr_uv`` (a file cannot claim a coarser grid than its coordinates are on).
+are an error (a predictions file of another test set); so is a test file whose recorded
+``test_set`` attribute disagrees with its pairs and poses (changed after the prep). Grid
+fields are scored on the grid of their ``grid_stride``, which must tile the test image, match
+``img_overlap``'s shape, and hold every ``corr_uv`` (a file cannot claim a coarser grid than
+its coordinates are on).
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from .. import metrics
 from ..data.pairs import PairFile
 from ..errors import InputError
 from ..geometry import scale_intrinsics
-from .predictions import Predictions, read_predictions
+from .predictions import Predictions, checked_test_set, read_predictions
 
 __all__ = ["Scores", "score_predictions", "score_file", "TAU1", "TAU2"]
 
@@ -54,6 +56,7 @@ def score_predictions(pred: Predictions, test_file: str | Path,
     a run that predicted only those); see the module docstring."""
     test_file = Path(test_file)
     with PairFile(test_file) as f:
+        checked_test_set(test_file)  # its content is what was prepared
         ids = f.pair_ids[:max_pairs] if max_pairs else f.pair_ids
         T_gt = f.field("T_cam_pc")[:len(ids)]
         image_hw = tuple(f.field("image").shape[1:3])

@@ -19,17 +19,17 @@ from .config import (
     load_family,
     load_method,
     load_methods,
+    method_configs_dir,
     method_dirs,
     read_configs,
     select,
-    zoo_dir,
 )
 from .family import PROTOCOLS, Family, Pipeline, ProtocolLayer
-from .networks import network_train_conf
+from .networks import network_train_conf, network_train_layers
 from .predict import PredictTask, load_network, predict, predict_group
 
 __all__ = ["GROUPS", "PROTOCOLS", "Family", "Pipeline", "ProtocolLayer", "Method", "MethodConf",
            "NetworkConf",
-           "load_family", "load_method", "load_methods", "method_dirs", "zoo_dir", "select",
-           "describe_methods", "read_configs", "network_train_conf", "predict", "predict_group",
-           "PredictTask", "load_network"]
+           "load_family", "load_method", "load_methods", "method_configs_dir", "method_dirs",
+           "select", "describe_methods", "read_configs", "network_train_conf",
+           "network_train_layers", "predict", "predict_group", "PredictTask", "load_network"]

@@ -1,14 +1,14 @@
 """Methods as configs: one YAML file per method, discovered by name.
 
-A method is ``<name>.yaml`` in ``corri2p/configs/methods/`` (the zoo) or in a folder of your
-own (``--method-dir DIR``, or the environment variable ``CORRI2P_METHOD_PATH``, folders joined
-by ``:``). Its keys (:class:`MethodConf`)::
+A method is ``<name>.yaml`` in ``corri2p/configs/methods/`` (the shipped methods) or in a
+folder of your own (``--method-dir DIR``, or the environment variable ``CORRI2P_METHOD_PATH``,
+folders joined by ``:``). Its keys (:class:`MethodConf`)::
 
     family: corri2p            # the family module: corri2p/methods/<family>.py, or
                                #   <family>.py beside this config (a family of your own)
     pipeline: correspondence   # one of the family's pipelines (default: its first)
     groups: [table1, table4]   # what --methods table1 selects and which tables show it
-    label: My method           # how tables print it (the zoo's labels: corri2p/report/zoo.yaml)
+    label: My method           # how tables print it (the shipped ones': corri2p/report/paper.yaml)
     options: {solver: pnp_default}       # pipeline options (checked against the pipeline)
     network:                   # the trained network: a layer over the family's training config
       name: corri2p_desc       #   run-folder name, and the NAME of net.NAME.key=value overrides
@@ -28,7 +28,10 @@ layer of the protocol, the config's ``options``, its ``by_protocol.<p>.options``
 training config = the family's defaults and profile, the family's layers of the protocol (all
 profiles, then the profile), the config's ``network.train`` and ``network.profiles``, its
 ``by_protocol.<p>.network`` (role ``network`` only), the data's image size, overrides. So a
-config's own key wins over the protocol's (a zoo config sets none that a protocol sets).
+config's own key wins over the protocol's (a shipped config sets none that a protocol sets).
+:meth:`Method.option_layers` and :func:`network_train_layers` give these lists as named layers
+(:mod:`corri2p.provenance`), which ``options`` and ``network_train_conf`` merge and
+``--explain KEY`` prints (docs/METHODS.md "Where a value comes from").
 
 Methods whose networks resolve to the same training config share one training run. Every key
 is checked when the config is loaded (the training layers too: ``network_train_conf`` is built
@@ -43,7 +46,7 @@ import importlib
 import importlib.util
 import json
 import sys
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -63,20 +66,26 @@ from ..catalog import (
     ProtocolConf,
     config_networks,
     describe_methods,
+    method_configs_dir,
     method_dirs,
     read_configs,
-    zoo_dir,
 )
 from ..conf import above, at_least, between, build_conf, check_bounds
-from ..errors import Corri2pError
+from ..errors import ConfigError, Corri2pError
+from ..logs import get_logger
+from ..provenance import Layer, relative_source, source_of
 from .family import DEFAULT_PROTOCOL, PROTOCOLS, Family
 
 __all__ = ["GROUPS", "PROFILES", "SLOW_GROUP", "ENV", "ProtocolConf", "ListedConfig",
-           "Methods", "BUILTIN_FAMILIES", "NetworkConf", "MethodConf", "Method", "zoo_dir",
-           "method_dirs", "load_family", "load_method", "load_methods", "select",
-           "describe_methods", "read_configs", "network_train_conf", "data_image_hw"]
+           "Methods", "BUILTIN_FAMILIES", "NetworkConf", "MethodConf", "Method",
+           "method_configs_dir", "method_dirs", "load_family", "load_method", "load_methods",
+           "select",
+           "describe_methods", "read_configs", "network_train_conf", "network_train_layers",
+           "explain_train_key", "data_image_hw"]
 
 BUILTIN_FAMILIES = ("corri2p", "deepi2p")
+
+log = get_logger(__name__)
 
 
 @dataclass(frozen=True)
@@ -135,25 +144,42 @@ class Method:
     def network_name(self, role: str = "network") -> str:
         return self.networks()[role].name or self.family.name
 
-    def options(self, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
-        """The pipeline's options: its defaults, the config's ``options``, then ``overrides``;
-        every key and value checked (a typo raises naming the method and the key)."""
-        pconf = self._protocol_conf()
-        layers = [dict(self.family.protocol(self.protocol).options.get(self.pipeline, {})),
-                  dict(self.conf.options), dict(pconf.options) if pconf is not None else {},
-                  overrides or {}]
-        try:
-            return self.family.options(self.pipeline, *layers)
+    def options(self, overrides: dict[str, Any] | Sequence[Layer] | None = None
+                ) -> dict[str, Any]:
+        """The pipeline's options: the layers of :meth:`option_layers` merged; every key and
+        value checked (a typo raises naming the method and the key)."""
+        layers = self.option_layers(overrides)
+        try:  # the first layer is the pipeline's defaults, which Family.options starts from
+            return self.family.options(self.pipeline, *(layer.values for layer in layers[1:]))
         except Corri2pError as e:
             raise Corri2pError(f"method {self.name} ({self.path}): {e}") from None
+
+    def option_layers(self, overrides: dict[str, Any] | Sequence[Layer] | None = None
+                      ) -> list[Layer]:
+        """The layers of the pipeline's options, lowest first: its defaults, the family's
+        layer of the protocol, the config's ``options``, its ``by_protocol.<p>.options``, then
+        ``overrides`` (a dict, or named layers as given)."""
+        pconf = self._protocol_conf()
+        fam, here = _family_file(self), relative_source(self.path)
+        layers = [Layer("pipeline defaults", source_of(self.family.pipeline(self.pipeline)
+                                                       .options),
+                        self.family.pipeline(self.pipeline).options),
+                  Layer(f"Family.protocols.{self.protocol}.options", fam,
+                        dict(self.family.protocol(self.protocol).options.get(self.pipeline,
+                                                                             {}))),
+                  Layer("options", here, dict(self.conf.options))]
+        if pconf is not None:
+            layers.append(Layer(f"by_protocol.{self.protocol}.options", here,
+                                dict(pconf.options)))
+        if isinstance(overrides, Mapping) or overrides is None:
+            layers.append(Layer("overrides", "", dict(overrides or {})))
+        else:
+            layers += list(overrides)
+        return layers
 
     def ref(self) -> tuple[str, str]:
         """What a worker process needs to load the family again (name, module file)."""
         return self.family.name, self.family_path
-
-
-def _short(e: Exception) -> str:
-    return str(e).removeprefix("bad configuration: ")
 
 
 def load_family(name: str, module_path: str | Path = "") -> Family:
@@ -203,8 +229,8 @@ def load_method(path: str | Path, check_training: bool = True) -> Method:
         raise Corri2pError(f"{path}: not a YAML method config ({str(e).splitlines()[0]})") from e
     try:
         conf = build_conf(MethodConf, raw, struct=False)
-    except Corri2pError as e:
-        raise Corri2pError(f"{path}: {_short(e)}; valid keys: "
+    except ConfigError as e:
+        raise Corri2pError(f"{path}: {e.detail}; valid keys: "
                            f"{', '.join(OmegaConf.structured(MethodConf))}") from None
     if not conf.family:
         raise Corri2pError(f"{path}: no family (e.g. family: corri2p)")
@@ -258,14 +284,14 @@ def load_method(path: str | Path, check_training: bool = True) -> Method:
 
 def load_methods(extra_dirs: Iterable[str | Path] = (), check_training: bool = True,
                  strict: bool = False) -> Methods:
-    """Every method of the zoo and of ``extra_dirs`` (and ``$CORRI2P_METHOD_PATH``), by name;
-    the zoo first, each folder's in name order. Two configs of one name raise. A config of
-    ``extra_dirs`` that fails to load is left out, its error kept in ``.broken``
+    """Every shipped method and every one of ``extra_dirs`` (and ``$CORRI2P_METHOD_PATH``), by
+    name; the shipped ones first, each folder's in name order. Two configs of one name raise.
+    A config of ``extra_dirs`` that fails to load is left out, its error kept in ``.broken``
     (:func:`select` raises it when the method is asked for by name, and warns of it
-    otherwise); with ``strict``, or for a config of the zoo, it raises.
+    otherwise); with ``strict``, or for a shipped config, it raises.
     ``check_training``: as :func:`load_method` (False: listing only)."""
     out = Methods()
-    zoo = zoo_dir().resolve()
+    shipped = method_configs_dir().resolve()
     for d in method_dirs(extra_dirs):
         for path in sorted(d.glob("*.yaml")):
             if path.stem in GROUPS:
@@ -277,7 +303,7 @@ def load_methods(extra_dirs: Iterable[str | Path] = (), check_training: bool = T
             try:
                 out[path.stem] = load_method(path, check_training=check_training)
             except Corri2pError as e:
-                if strict or d.resolve() == zoo:
+                if strict or d.resolve() == shipped:
                     raise
                 out.broken[path.stem] = str(e)
     return out
@@ -321,44 +347,114 @@ def select(names_or_groups: Iterable[str], methods: dict[str, Method]) -> list[M
     if not out:
         raise Corri2pError("no method selected")
     for name, err in getattr(methods, "broken", {}).items():  # not asked for by name
-        print(f"warning: method {name} left out: {err}", file=sys.stderr)
+        log.warning("method %s left out: %s", name, err)
     return list(out.values())
 
 
-def network_train_conf(method: Method, profile: str, data_dir: str = "",
-                       overrides: Iterable[str] | Mapping[str, Any] = (),
-                       role: str = "network") -> DictConfig:
-    """The frozen training config of ``method``'s network ``role`` (``network`` or
-    ``score_network``) at ``profile`` on ``data_dir`` (see module doc); ``overrides``:
-    ``key=value`` strings or a nested dict."""
-    net = method.networks()[role]
-    proto = method.family.protocol(method.protocol)
-    layers: list = [dict(proto.train), dict(proto.profiles.get(profile) or {}),
-                    dict(net.train or {}), dict(net.profiles.get(profile) or {})]
-    pconf = method._protocol_conf()
-    if pconf is not None and role == "network":
-        layers += [dict(pconf.network.train or {}),
-                   dict(pconf.network.profiles.get(profile) or {})]
-    if data_dir:
-        layers.append({"data": str(data_dir)})
-        hw = data_image_hw(data_dir)
-        if hw is not None:  # the network is built for the data's images (nuScenes: 80x160)
-            layers.append({"model": {"image_hw": list(hw)}})
-    if isinstance(overrides, Mapping):
-        layers.append(dict(overrides))
-        overrides = ()
-    overrides = list(overrides)
-    key = json.dumps([method.family.name, method.family_path, profile, _plain(layers),
-                      overrides], sort_keys=True, default=str)
-    if key not in _TRAIN_CONFS:
-        where = f"method {method.name} ({method.path}): {role} {method.network_name(role)}"
-        from ..train.conf import build_train_conf
+TrainOverrides = Iterable[str | Layer] | Mapping[str, Any]
 
-        tconf = build_train_conf(method.family, profile, *layers, overrides=overrides,
-                                 where=where)
+
+def network_train_conf(method: Method, profile: str, data_dir: str = "",
+                       overrides: TrainOverrides = (), role: str = "network") -> DictConfig:
+    """The frozen training config of ``method``'s network ``role`` (``network`` or
+    ``score_network``) at ``profile`` on ``data_dir``: the layers of
+    :func:`network_train_layers` merged (see module doc); ``overrides``: ``key=value``
+    strings, a nested dict, or named :class:`Layer` s (a bench's zoo and ``net.<name>``)."""
+    layers, strings = _method_train_layers(method, profile, data_dir, overrides, role)
+    key = json.dumps([method.family.name, method.family_path, profile,
+                      [_plain(layer.values) for layer in layers], strings], sort_keys=True,
+                     default=str)
+    if key not in _TRAIN_CONFS:
+        where = _train_where(method, role)
+        from ..train.conf import merge_train_layers, train_conf_layers
+
+        tconf = merge_train_layers(train_conf_layers(method.family, profile, *layers,
+                                                     overrides=strings, where=where), where)
         check_bounds(tconf, TRAIN_BOUNDS, f"{where}: ")
         _TRAIN_CONFS[key] = tconf
     return _TRAIN_CONFS[key]
+
+
+def network_train_layers(method: Method, profile: str, data_dir: str = "",
+                         overrides: TrainOverrides = (), role: str = "network") -> list[Layer]:
+    """The layers :func:`network_train_conf` merges, lowest first, each named with where it
+    is written (``--explain KEY`` prints them): the trainer's and the family's defaults, the
+    profile preset, ``Family.profiles``, the family's layers of the protocol, the config's
+    ``network`` layers and its ``by_protocol`` ones, the data folder, the overrides."""
+    from ..train.conf import train_conf_layers
+
+    layers, strings = _method_train_layers(method, profile, data_dir, overrides, role)
+    return train_conf_layers(method.family, profile, *layers, overrides=strings,
+                             where=_train_where(method, role))
+
+
+def explain_train_key(method: Method, profile: str, key: str, data_dir: str = "",
+                      overrides: TrainOverrides = (), role: str = "network") -> str:
+    """``key``'s value in the training config of :func:`network_train_conf` and every layer
+    of :func:`network_train_layers` that set it (``benchmark/train.py --explain KEY``)."""
+    from ..errors import did_you_mean
+    from ..provenance import explain_key, format_explanation, leaf_keys
+
+    layers = network_train_layers(method, profile, data_dir, overrides, role)
+    conf = network_train_conf(method, profile, data_dir, overrides, role)
+    value = OmegaConf.select(conf, key, default=_MISSING)
+    if value is _MISSING:
+        valid = leaf_keys(conf)
+        raise Corri2pError(f"--explain: unknown training key {key!r}{did_you_mean(key, valid)}; "
+                           f"valid: {', '.join(valid)}")
+    label = f"{key} ({method.network_name(role)}@{method.protocol}, {profile})"
+    return format_explanation(label, value, explain_key(layers, key))
+
+
+_MISSING = object()
+
+
+def _train_where(method: Method, role: str) -> str:
+    return f"method {method.name} ({method.path}): {role} {method.network_name(role)}"
+
+
+def _family_file(method: Method) -> str:
+    """The file of the method's family module, relative to the suite's root."""
+    if method.family_path:
+        return relative_source(method.family_path)
+    return relative_source(Path(__file__).resolve().parent / f"{method.family.name}.py")
+
+
+def _method_train_layers(method: Method, profile: str, data_dir: str, overrides: TrainOverrides,
+                         role: str) -> tuple[list[Layer], list[str]]:
+    """The layers of ``method``'s training config above the family's (which
+    :func:`corri2p.train.conf.train_conf_layers` adds below them), and the ``key=value``
+    overrides."""
+    net = method.networks()[role]
+    proto = method.family.protocol(method.protocol)
+    fam, here, p = _family_file(method), relative_source(method.path), method.protocol
+    layers = [Layer(f"Family.protocols.{p}.train", fam, dict(proto.train)),
+              Layer(f"Family.protocols.{p}.profiles.{profile}", fam,
+                    dict(proto.profiles.get(profile) or {})),
+              Layer(f"{role}.train", here, dict(net.train or {})),
+              Layer(f"{role}.profiles.{profile}", here, dict(net.profiles.get(profile) or {}))]
+    pconf = method._protocol_conf()
+    if pconf is not None and role == "network":
+        layers += [Layer(f"by_protocol.{p}.network.train", here,
+                         dict(pconf.network.train or {})),
+                   Layer(f"by_protocol.{p}.network.profiles.{profile}", here,
+                         dict(pconf.network.profiles.get(profile) or {}))]
+    if data_dir:
+        values: dict[str, Any] = {"data": str(data_dir)}
+        hw = data_image_hw(data_dir)
+        if hw is not None:  # the network is built for the data's images (nuScenes: 80x160)
+            values["model"] = {"image_hw": list(hw)}
+        layers.append(Layer("data folder", str(data_dir), values))
+    if isinstance(overrides, Mapping):
+        layers.append(Layer("overrides", "", dict(overrides)))
+        return layers, []
+    strings = []
+    for o in overrides:
+        if isinstance(o, Layer):
+            layers.append(o)
+        else:
+            strings.append(o)
+    return layers, strings
 
 
 # the numeric keys of a training config (corri2p.train.conf.TrainConf) and their values

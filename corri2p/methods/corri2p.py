@@ -225,9 +225,9 @@ CPU_MODEL = {"image_hw": [80, 256],
                                "channels": [16, 64, 128]},
              "fusion": {"hidden": 64}}
 
-# The official CorrI2P code wherever it changes numbers (/work/shared/protocol.md; the network
-# keys: corri2p.models.conf.ModelConf): cell-corner labels and pose with K / 4, a fresh point
-# subset on every read, He-normal point layers, no bias in the heads' last convolutions, the
+# The official CorrI2P code wherever it changes numbers (docs/METHODS.md "Two protocols"; the
+# network keys: corri2p.models.conf.ModelConf): cell-corner labels and pose with K / 4, a fresh
+# point subset on every read, He-normal point layers, no bias in the heads' last convolutions, the
 # /2 skip resized by nearest neighbour, lr x0.25 after every 5th epoch with 6 epochs at 1e-3
 # first, batch 20 (paper profile), the solver's success flag ignored.
 OFFICIAL = ProtocolLayer(

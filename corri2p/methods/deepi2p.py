@@ -250,7 +250,7 @@ def _validate(model: torch.nn.Module, loader: Any, device: torch.device, conf: A
                             cell_convention=conf.loss.cell_convention)
 
 
-# DeepI2P's own setting and the official code (/work/shared/protocol.md; network keys:
+# DeepI2P's own setting and the official code (docs/METHODS.md "Two protocols"; network keys:
 # corri2p.models.conf.ModelConf): 20480 points, 128 + 128 nodes, k 16, its per-point head
 # (736 -> 256 -> 256 -> 2 + grid classes, dropout 0.5), batch 8 at the paper profile; at cpu
 # the same scaled as the cpu profile scales CorrI2P (points / 5, nodes and widths / 4).

@@ -74,6 +74,10 @@ class Family:
     pipelines: Mapping[str, Pipeline]
     profiles: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     protocols: Mapping[str, ProtocolLayer] = field(default_factory=dict)
+    # the version of what the family's networks compute: bump it with a change meant to move
+    # their outputs or training (the shipped networks then stop applying until retrained);
+    # a change that moves nothing needs no bump (corri2p.bench.netprobe checks that)
+    version: int = 1
 
     def protocol(self, name: str) -> ProtocolLayer:
         """The layers of protocol ``name`` (none for ``corrected``, the family's defaults)."""
@@ -91,13 +95,13 @@ class Family:
         """The options of ``pipeline``: its defaults with ``layers`` (dicts) merged on top; a
         key the options do not have, or a bad value, raises (one line)."""
         from ..conf import build_conf, conf_to_dict
-        from ..errors import Corri2pError
+        from ..errors import ConfigError, Corri2pError
 
         pipe = self.pipeline(pipeline)
         try:
             conf = build_conf(pipe.options, *layers, struct=False)
-        except Corri2pError as e:
-            raise Corri2pError(f"options: {str(e).removeprefix('bad configuration: ')}; valid: "
+        except ConfigError as e:
+            raise Corri2pError(f"options: {e.detail}; valid: "
                                f"{', '.join(f.name for f in fields(pipe.options))}") from None
         if pipe.check is not None:
             pipe.check(conf)

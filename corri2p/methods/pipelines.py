@@ -8,7 +8,7 @@ predictions-file fields (``corri2p.eval.predictions``): ``T_est`` (NaN when reje
 method has them ``img_overlap`` (h, w), ``corr_point_index`` (M,), ``corr_uv`` (M, 2) with
 ``grid_stride`` (the stride of their grid).
 
-Two protocol options every PnP pipeline of the zoo has (docs/METHODS.md "Two protocols"):
+Two protocol options every shipped PnP pipeline has (docs/METHODS.md "Two protocols"):
 
 - ``cell_convention``: how a grid cell becomes a pixel for PnP. ``centre`` (corrected): cell
   (i, j) is its centre, with ``K_cell = scale_intrinsics(K, 1/s)``; ``corner`` (official): the

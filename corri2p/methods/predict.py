@@ -31,13 +31,14 @@ import json
 import time
 import weakref
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import h5py
 import numpy as np
 import torch
+from omegaconf import DictConfig
 from torch.utils._python_dispatch import TorchDispatchMode
 from tqdm import tqdm
 
@@ -46,6 +47,7 @@ from ..errors import Corri2pError, InputError
 from ..eval.predictions import test_set_fingerprint, write_predictions
 from ..filehash import record_checksum
 from ..geometry import pair_seed, rng_for
+from ..logs import get_logger
 from ..losses import overlap_ground_truth
 from ..train.checkpoint import load_checkpoint
 from .config import Method
@@ -58,6 +60,8 @@ __all__ = ["PredictTask", "ROW_FIELDS", "check_row", "check_contract", "load_net
 # every other field optional (in every row of a method or in none)
 ROW_FIELDS = ("T_est", "valid", "time_solver_s", "num_corr", "num_inliers", "pc_overlap",
               "img_overlap", "corr_point_index", "corr_uv", "grid_stride")
+
+log = get_logger(__name__)
 
 
 def load_network(path: str | Path, family: Family, device: str | torch.device = "cpu"
@@ -179,7 +183,8 @@ def model_stats(model: torch.nn.Module, batch: dict, device: torch.device,
             "gflops": fc.get_total_flops() / 1e9, "peak_memory_mb": float(peak)}
 
 
-def _runs_by_role(method: Method, runs: str | Path | Mapping[str, Any]) -> dict[str, Path]:
+def _runs_by_role(method: Method, runs: str | Path | Mapping[str, str | Path]
+                  ) -> dict[str, Path]:
     roles = list(method.networks())
     if isinstance(runs, Mapping):
         missing = [r for r in roles if r not in runs]
@@ -237,7 +242,7 @@ class PredictTask:
     and the predictions file it writes."""
 
     method: Method
-    runs: str | Path | Mapping[str, Any]
+    runs: str | Path | Mapping[str, str | Path]
     out_path: str | Path
     options: Mapping[str, Any] | None = None
     num_points: int | None = None
@@ -246,7 +251,7 @@ class PredictTask:
     networks: Mapping[str, tuple[torch.nn.Module, dict[str, Any]]] | None = None
 
 
-def predict(method: Method, runs: str | Path | Mapping[str, Any], test_file: str | Path,
+def predict(method: Method, runs: str | Path | Mapping[str, str | Path], test_file: str | Path,
             out_path: str | Path, device: str = "cpu", max_pairs: int | None = None,
             seed: int = 0, num_points: int | None = None, progress: bool = False,
             options: Mapping[str, Any] | None = None) -> Path:
@@ -280,6 +285,31 @@ class _View:
     nearest: np.ndarray | None = None  # _nearest_seen of the current pair
 
 
+@dataclass
+class _MethodPlan:
+    """One method of :func:`predict_group`: its networks (run paths and keys into the loaded
+    networks, by role), the view of the pairs they see, its options and pipeline, and what it
+    has predicted so far (rows, grid strides, the fields of its first row)."""
+
+    task: PredictTask
+    paths: dict[str, Path]
+    keys: dict[str, tuple[Path, str]]
+    view: tuple[tuple[int, int], int | None]
+    n: int
+    opt: dict[str, Any]
+    run: Callable[..., dict]
+    rows: list[dict[str, Any]] = field(default_factory=list)
+    strides: set[int] = field(default_factory=set)
+    fields: tuple[str, ...] | None = None
+
+    @property
+    def name(self) -> str:
+        return self.task.method.name
+
+
+_Nets = dict[tuple[Path, str], tuple[torch.nn.Module, dict[str, Any]]]
+
+
 def predict_group(tasks: list[PredictTask], test_file: str | Path, device: str = "cpu",
                   max_pairs: int | None = None, seed: int = 0, progress: bool = False
                   ) -> list[Path]:
@@ -293,101 +323,119 @@ def predict_group(tasks: list[PredictTask], test_file: str | Path, device: str =
     from ..data.pairs import PairFile
 
     dev = torch.device(device)
-    nets: dict[tuple[Path, str], tuple[torch.nn.Module, dict[str, Any]]] = {}
+    nets: _Nets = {}
     views: dict[tuple, _View] = {}
-    plans = []
-    for t in tasks:
-        fam = t.method.family.name
-        if t.networks is not None:  # in memory
-            paths = {r: Path(f"<{r} in memory>") for r in t.networks}
-            keys = {r: (Path(f"<{id(net)}>"), fam) for r, (net, _) in t.networks.items()}
-            for r, (net, conf) in t.networks.items():
-                nets[keys[r]] = (net.to(dev).eval(), conf)
-        else:
-            paths = _runs_by_role(t.method, t.runs)
-            keys = {r: (p.resolve(), fam) for r, p in paths.items()}
-            for r, p in paths.items():
-                if keys[r] not in nets:
-                    nets[keys[r]] = load_network(p, t.method.family, dev)
-        model, train_conf = nets[keys["network"]]
-        n = t.num_points if t.num_points is not None else int(train_conf.get("num_points", 0)
-                                                                  or 0)
-        vkey = (tuple(model.image_hw), n or None)
-        if vkey not in views:
-            views[vkey] = _View(PairDataset(test_file, train=False, crop_hw=model.image_hw,
-                                            num_points=n or None, seed=seed))
-        opt = dict(t.options) if t.options is not None else t.method.options()
-        plans.append(dict(task=t, paths=paths, keys=keys, view=vkey, n=n, opt=opt, rows=[],
-                          strides=set(), run=t.method.family.pipeline(t.method.pipeline).run))
-    pf = PairFile(test_file)
+    plans = [_plan_task(t, test_file, dev, seed, nets, views) for t in tasks]
     first = next(iter(views.values())).ds if views else None
     n_all = len(first) if first is not None else 0
     total = n_all if max_pairs is None else min(n_all, int(max_pairs))
     stats: dict[tuple, dict[str, float]] = {}  # (network key, view) -> its model statistics
-    try:
-        for i in tqdm(range(total), desc=",".join(p["task"].method.name for p in plans),
-                      disable=not progress, leave=False):
+    names = ",".join(p.name for p in plans)
+    t0 = time.perf_counter()
+    with PairFile(test_file) as pf:
+        for i in tqdm(range(total), desc=names, disable=not progress, leave=False):
             outs: dict[tuple, tuple[dict, float]] = {}  # this pair's forward passes
-
             for plan in plans:
-                v = views[plan["view"]]
+                v = views[plan.view]
                 if v.i != i:
-                    v.i, v.item = i, v.ds[i]
-                    v.batch = {k: x[None].to(dev) for k, x in v.item.items() if torch.is_tensor(x)}
-                    raw_points = pf[i]["points"]
-                    v.stored = raw_points.astype(np.float64)
-                    v.keep = subsample_index(raw_points, len(v.item["points"]), seed,
-                                             v.item["pair_id"])
-                    if not np.allclose(v.stored[v.keep], v.item["points"].double().numpy(),
-                                       atol=1e-4):
-                        raise Corri2pError(f"{test_file}: test points of {v.item['pair_id']} "
-                                           "do not match the subsample (the PairDataset "
-                                           "subsampling changed)")
-                    v.nearest = _nearest_seen(v.keep, v.stored)
-                item, batch = v.item, v.batch
-                pid = item["pair_id"]
-                gseed = pair_seed(seed, pid, "nodes")
-                name = plan["task"].method.name
-                out, t_net = _forward(outs, stats, nets, plan["keys"]["network"],
-                                      plan["view"], batch, gseed, dev, (name, "network", pid))
-                out = _numpy_out(out)
-                if "score_network" in plan["keys"]:
-                    s_out, t_score = _forward(outs, stats, nets, plan["keys"]["score_network"],
-                                              plan["view"], batch, gseed, dev,
-                                              (name, "score_network", pid))
-                    out.update(_numpy_out(s_out, keys=("img_score", "pc_score")))
-                    t_net += t_score
-                H, W = nets[plan["keys"]["network"]][0].image_hw
-                image = (item["image"].permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
-                ctx: dict[str, Any] = {"pair_id": pid, "image": image,
-                                       "K": item["K"].double().numpy(),
-                                       "points": item["points"].double().numpy(),
-                                       "oracle": _oracle(batch, (H, W))}
-                try:
-                    row = plan["run"](out, ctx, plan["opt"], rng_for(seed, pid,
-                                                                     f"predict/{name}"))
-                except Corri2pError as e:  # one line that names the method of the group
-                    raise Corri2pError(f"method {name}, pair {pid}: {e}") from e
-                except Exception as e:  # a bug: its traceback, with the method and pair
-                    e.add_note(f"while running the pipeline {plan['task'].method.pipeline!r} "
-                               f"of method {name} on pair {pid}")
-                    raise
-                plan["fields"] = check_row(row, len(item["points"]), plan.get("fields"),
-                                           f"method {name}, pair {pid}",
-                                           plan["task"].method.family.pipeline(
-                                               plan["task"].method.pipeline).fields)
-                if "grid_stride" in row:
-                    plan["strides"].add(int(row.pop("grid_stride")))
-                if "pc_overlap" in row:
-                    row["pc_overlap"] = _propagate(np.asarray(row["pc_overlap"]), v.nearest)
-                if "corr_point_index" in row:
-                    row["corr_point_index"] = v.keep[row["corr_point_index"]].astype(np.int32)
-                    row["corr_uv"] = np.asarray(row["corr_uv"], np.float32).reshape(-1)
-                plan["rows"].append({"pair_id": pid, "time_net_s": t_net, **row})
-    finally:
-        pf.close()
+                    _load_pair(v, i, pf, dev, seed, test_file)
+                out, t_net = _network_outputs(plan, v, outs, stats, nets, seed, dev)
+                plan.rows.append(_run_pipeline(plan, v, out, t_net, nets, seed))
+    if progress:
+        log.info("%s: predicted %d pairs in %.1f s", names, total, time.perf_counter() - t0)
     test_set = test_set_fingerprint(test_file)
     return [_write(plan, views, stats, test_file, test_set, dev) for plan in plans]
+
+
+def _plan_task(t: PredictTask, test_file: str | Path, dev: torch.device, seed: int,
+               nets: _Nets, views: dict[tuple, _View]) -> _MethodPlan:
+    """Load ``t``'s networks into ``nets`` (once per run folder and family) and its view of
+    the pairs into ``views`` (once per crop and point count)."""
+    fam = t.method.family.name
+    if t.networks is not None:  # in memory
+        paths = {r: Path(f"<{r} in memory>") for r in t.networks}
+        keys = {r: (Path(f"<{id(net)}>"), fam) for r, (net, _) in t.networks.items()}
+        for r, (net, conf) in t.networks.items():
+            nets[keys[r]] = (net.to(dev).eval(), conf)
+    else:
+        paths = _runs_by_role(t.method, t.runs)
+        keys = {r: (p.resolve(), fam) for r, p in paths.items()}
+        for r, p in paths.items():
+            if keys[r] not in nets:
+                nets[keys[r]] = load_network(p, t.method.family, dev)
+    model, train_conf = nets[keys["network"]]
+    n = t.num_points if t.num_points is not None else int(train_conf.get("num_points", 0) or 0)
+    vkey = (tuple(model.image_hw), n or None)
+    if vkey not in views:
+        views[vkey] = _View(PairDataset(test_file, train=False, crop_hw=model.image_hw,
+                                        num_points=n or None, seed=seed))
+    opt = dict(t.options) if t.options is not None else t.method.options()
+    return _MethodPlan(t, paths, keys, vkey, n, opt,
+                       t.method.family.pipeline(t.method.pipeline).run)
+
+
+def _load_pair(v: _View, i: int, pf: Any, dev: torch.device, seed: int,
+               test_file: str | Path) -> None:
+    """Make pair ``i`` the view's current pair: its item, batch, kept points and their
+    nearest seen point."""
+    v.i, v.item = i, v.ds[i]
+    v.batch = {k: x[None].to(dev) for k, x in v.item.items() if torch.is_tensor(x)}
+    raw_points = pf[i]["points"]
+    v.stored = raw_points.astype(np.float64)
+    v.keep = subsample_index(raw_points, len(v.item["points"]), seed, v.item["pair_id"])
+    if not np.allclose(v.stored[v.keep], v.item["points"].double().numpy(), atol=1e-4):
+        raise Corri2pError(f"{test_file}: test points of {v.item['pair_id']} do not match the "
+                           "subsample (the PairDataset subsampling changed)")
+    v.nearest = _nearest_seen(v.keep, v.stored)
+
+
+def _network_outputs(plan: _MethodPlan, v: _View, outs: dict, stats: dict, nets: _Nets,
+                     seed: int, dev: torch.device) -> tuple[dict, float]:
+    """The method's network outputs on the view's pair (numpy; a score network's scores
+    over its own) and their seconds."""
+    pid = v.item["pair_id"]
+    gseed = pair_seed(seed, pid, "nodes")
+    out, t_net = _forward(outs, stats, nets, plan.keys["network"], plan.view, v.batch, gseed,
+                          dev, (plan.name, "network", pid))
+    out = _numpy_out(out)
+    if "score_network" in plan.keys:
+        s_out, t_score = _forward(outs, stats, nets, plan.keys["score_network"], plan.view,
+                                  v.batch, gseed, dev, (plan.name, "score_network", pid))
+        out.update(_numpy_out(s_out, keys=("img_score", "pc_score")))
+        t_net += t_score
+    return out, t_net
+
+
+def _run_pipeline(plan: _MethodPlan, v: _View, out: dict, t_net: float, nets: _Nets,
+                  seed: int) -> dict[str, Any]:
+    """The method's pipeline on one pair's outputs: its checked row, its point indices and
+    flags mapped back to the stored points."""
+    item, name = v.item, plan.name
+    pid = item["pair_id"]
+    H, W = nets[plan.keys["network"]][0].image_hw
+    image = (item["image"].permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
+    ctx: dict[str, Any] = {"pair_id": pid, "image": image, "K": item["K"].double().numpy(),
+                           "points": item["points"].double().numpy(),
+                           "oracle": _oracle(v.batch, (H, W))}
+    method = plan.task.method
+    try:
+        row = plan.run(out, ctx, plan.opt, rng_for(seed, pid, f"predict/{name}"))
+    except Corri2pError as e:  # one line that names the method of the group
+        raise Corri2pError(f"method {name}, pair {pid}: {e}") from e
+    except Exception as e:  # a bug: its traceback, with the method and pair
+        e.add_note(f"while running the pipeline {method.pipeline!r} of method {name} on pair "
+                   f"{pid}")
+        raise
+    plan.fields = check_row(row, len(item["points"]), plan.fields, f"method {name}, pair {pid}",
+                            method.family.pipeline(method.pipeline).fields)
+    if "grid_stride" in row:
+        plan.strides.add(int(row.pop("grid_stride")))
+    if "pc_overlap" in row:
+        row["pc_overlap"] = _propagate(np.asarray(row["pc_overlap"]), v.nearest)
+    if "corr_point_index" in row:
+        row["corr_point_index"] = v.keep[row["corr_point_index"]].astype(np.int32)
+        row["corr_uv"] = np.asarray(row["corr_uv"], np.float32).reshape(-1)
+    return {"pair_id": pid, "time_net_s": t_net, **row}
 
 
 def _forward(outs: dict, stats: dict, nets: dict, nkey: tuple, vkey: tuple, batch: dict,
@@ -424,34 +472,34 @@ def _forward(outs: dict, stats: dict, nets: dict, nkey: tuple, vkey: tuple, batc
     return outs[nkey, vkey]
 
 
-def _write(plan: dict, views: dict, stats: dict, test_file: str | Path, test_set: str,
+def _write(plan: _MethodPlan, views: dict, stats: dict, test_file: str | Path, test_set: str,
            dev: torch.device) -> Path:
     """Write one method's predictions of :func:`predict_group` (atomically, with its
     checksum)."""
-    t: PredictTask = plan["task"]
+    t: PredictTask = plan.task
     method = t.method
-    if len(plan["strides"]) > 1:
+    if len(plan.strides) > 1:
         raise Corri2pError(f"method {method.name}: its pipeline gave grid strides "
                            f"{sorted(plan['strides'])}; one file has one grid")
     st: dict[str, float] = {}
-    for key in plan["keys"].values():  # the method's networks' statistics, summed
-        for k, x in stats.get((key, plan["view"]), {}).items():
+    for key in plan.keys.values():  # the method's networks' statistics, summed
+        for k, x in stats.get((key, plan.view), {}).items():
             st[k] = st.get(k, 0) + x
-    paths = plan["paths"]
+    paths = plan.paths
     attrs = {"method": method.name, "label": method.label, "family": method.family.name,
              "network": ",".join(method.network_name(r) for r in paths),
              "pipeline": method.pipeline, "protocol": method.protocol,
-             "options": json.dumps(plan["opt"], sort_keys=True),
-             "num_points": int(plan["n"] or views[plan["view"]].ds.num_points),
+             "options": json.dumps(plan.opt, sort_keys=True),
+             "num_points": int(plan.n or views[plan.view].ds.num_points),
              "device": _device_name(dev),
              "test_file": str(test_file), "test_set": test_set,
              "runs": json.dumps({r: str(p) for r, p in paths.items()}), **st}
-    if plan["strides"]:
-        attrs["grid_stride"] = next(iter(plan["strides"]))
+    if plan.strides:
+        attrs["grid_stride"] = next(iter(plan.strides))
     out_path = Path(t.out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     tmp = out_path.with_name(out_path.name + ".partial")
-    write_predictions(tmp, plan["rows"], attrs)
+    write_predictions(tmp, plan.rows, attrs)
     record_checksum(tmp, for_path=out_path)  # before the rename: a kill never leaves a stale one
     tmp.replace(out_path)
     return out_path
@@ -547,7 +595,8 @@ def check_row(row: Any, n_points: int, first: tuple[str, ...] | None, where: str
     return fields
 
 
-def check_contract(method: Method, train_confs: Mapping[str, Any], test_file: str | Path,
+def check_contract(method: Method, train_confs: Mapping[str, DictConfig | Mapping[str, Any]],
+                   test_file: str | Path,
                    options: Mapping[str, Any] | None = None, device: str = "cpu",
                    score: bool = True) -> tuple[str, ...]:
     """The contract of a method checked before its networks train: its networks, built
@@ -558,7 +607,7 @@ def check_contract(method: Method, train_confs: Mapping[str, Any], test_file: st
     or the step (network, model statistics, pipeline, scoring)."""
     import tempfile
 
-    from omegaconf import DictConfig, OmegaConf
+    from omegaconf import OmegaConf
 
     from ..eval.predictions import read_predictions
     from ..eval.score import score_predictions

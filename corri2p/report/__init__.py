@@ -8,18 +8,20 @@ tables of its folder.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+
+from omegaconf import DictConfig
 
 from .leaderboards import publish, write_leaderboards, write_root_index
-from .rows import zoo_display
+from .rows import method_display
 from .tables import TABLES
 
-__all__ = ["TABLES", "write_leaderboards", "write_root_index", "publish", "zoo_display",
+__all__ = ["TABLES", "write_leaderboards", "write_root_index", "publish", "method_display",
            "run_and_report"]
 
 
-def run_and_report(conf: Any) -> Path:
-    """``run_benchmark(conf)`` then ``write_leaderboards`` of its folder; return the folder."""
+def run_and_report(conf: DictConfig) -> Path:
+    """``run_benchmark(conf)`` (a bench config: ``corri2p.bench.harness.build_bench_conf``),
+    then ``write_leaderboards`` of its folder; return the folder."""
     from ..bench.harness import run_benchmark
 
     out = run_benchmark(conf)

@@ -6,9 +6,9 @@ a leaderboard folder (:mod:`corri2p.eval.results`), never from a method's code.
 writes every table, figure and index; under the suite's own ``leaderboards/`` it also rewrites
 the root index, the page (``leaderboards/index.html``, :mod:`.page`) and the README's results
 block (:mod:`.readme`); any other folder gets a page of its own (``folder/index.html``).
-Labels, row keys and the paper's numbers of the zoo come from ``corri2p/report/zoo.yaml``;
-rows of methods outside the zoo use their own label, and submitted rows are marked
-``[submitted]``.
+Labels, row keys and the paper's numbers of the shipped methods come from
+``corri2p/report/paper.yaml``; rows of other methods use their own label, and submitted rows
+are marked ``[submitted]``.
 """
 
 from __future__ import annotations

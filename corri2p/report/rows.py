@@ -1,5 +1,5 @@
 """What a table row is made of: a scored entry of the leaderboard folder with its label, row
-keys and the paper's numbers (``zoo.yaml`` for the zoo's methods), in the zoo's order."""
+keys and the paper's numbers (``paper.yaml`` for the shipped methods), in the paper's order."""
 
 from __future__ import annotations
 
@@ -11,13 +11,13 @@ from ..eval.results import Entry
 from ..eval.score import Scores
 
 __all__ = ["RowSource", "MethodResult", "PROTOCOL_ORDER", "split_name", "legend_label",
-           "zoo_display", "network_text", "rows_of"]
+           "method_display", "network_text", "rows_of"]
 
 
 @dataclass(frozen=True)
 class RowSource:
     """What the tables know of a row: its name, label, groups, row keys (``table``) and the
-    paper's numbers (``paper``), the last two from zoo.yaml."""
+    paper's numbers (``paper``), the last two from paper.yaml."""
 
     name: str
     label: str
@@ -44,11 +44,12 @@ def legend_label(r: MethodResult) -> str:
     return r.spec.label if proto == "corrected" else f"{r.spec.label} ({proto})"
 
 
-def zoo_display() -> dict[str, dict[str, Any]]:
-    """``corri2p/report/zoo.yaml``: per zoo method, ``label``, ``rows`` and ``paper``."""
+def method_display() -> dict[str, dict[str, Any]]:
+    """``corri2p/report/paper.yaml``: per shipped method, in the paper's order, its ``label``,
+    ``rows`` (its row keys in the paper's tables) and ``paper`` (the paper's numbers)."""
     import yaml
 
-    path = Path(__file__).with_name("zoo.yaml")
+    path = Path(__file__).with_name("paper.yaml")
     return yaml.safe_load(path.read_text()) or {}
 
 
@@ -79,12 +80,12 @@ def network_text(info: dict[str, Any]) -> str:
 
 def rows_of(entries: list[Entry], test_set: str | None, protocol: dict[str, Any] | None = None
             ) -> tuple[list[MethodResult], list[str]]:
-    """The rows of ``entries`` in the zoo's order (then the others in theirs), each method's
+    """The rows of ``entries`` in the paper's order (then the others in theirs), each method's
     protocols in :data:`PROTOCOL_ORDER`, and a note for each submission left out because it was
     made on another test set. The paper's numbers go with a method's ``official`` row (the
     tables show them beside a corrected row only when that method has no official row there)."""
-    zoo = zoo_display()
-    order = {name: i for i, name in enumerate(zoo)}
+    shipped = method_display()
+    order = {name: i for i, name in enumerate(shipped)}
 
     def rank(e: Entry) -> tuple:
         base, proto = split_name(e.name)
@@ -102,7 +103,7 @@ def rows_of(entries: list[Entry], test_set: str | None, protocol: dict[str, Any]
             continue
         base, proto = split_name(e.name) if e.source == "method" else (e.name, "corrected")
         proto = str(e.info.get("evaluation", proto))
-        d = zoo.get(base, {}) if e.source == "method" else {}
+        d = shipped.get(base, {}) if e.source == "method" else {}
         label = d.get("label", e.label)
         table = d.get("rows", {})
         if e.source == "submission":

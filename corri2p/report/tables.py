@@ -193,13 +193,13 @@ def _accuracy_table(name: str, results: Sequence[MethodResult], protocol: dict[s
     return Table(name, csv, md, note)
 
 
-def _table1(results, protocol) -> Table:
+def _table1(results: Sequence[MethodResult], protocol: dict[str, Any]) -> Table:
     return _accuracy_table("table1_registration", results, protocol, "table1",
                            lambda r: ({"method": r.spec.label}, {"method": r.spec.label}),
                            median_one_col=False)
 
 
-def _table2(results, protocol) -> Table:
+def _table2(results: Sequence[MethodResult], protocol: dict[str, Any]) -> Table:
     def lead(r: MethodResult) -> tuple[dict, dict]:
         t = r.spec.table.get("table2", {})
         d = {"IMG": t.get("img"), "PC": t.get("pc")}
@@ -209,7 +209,7 @@ def _table2(results, protocol) -> Table:
                            median_one_col=True)
 
 
-def _table3(results, protocol) -> Table:
+def _table3(results: Sequence[MethodResult], protocol: dict[str, Any]) -> Table:
     def lead(r: MethodResult) -> tuple[dict, dict]:
         t = r.spec.table.get("table3", {})
         n, k, pn = r.attrs.get("num_points"), t.get("k"), t.get("paper_points")
@@ -223,7 +223,7 @@ def _table3(results, protocol) -> Table:
 
 # --- Table IV: efficiency ---------------------------------------------------------------------
 
-def _table4(results, protocol) -> Table:
+def _table4(results: Sequence[MethodResult], protocol: dict[str, Any]) -> Table:
     csv_rows, md_rows = [], []
     rows = [r for r in results if "table4" in r.spec.groups]
     mixed = len({r.spec.protocol for r in rows}) > 1
@@ -269,7 +269,7 @@ def _table4(results, protocol) -> Table:
 
 # --- Table V: overlap detection ---------------------------------------------------------------
 
-def _table5(results, protocol) -> Table:
+def _table5(results: Sequence[MethodResult], protocol: dict[str, Any]) -> Table:
     csv_rows, md_rows = [], []
     rows = [r for r in results if "table5" in r.spec.groups]
     mixed = len({r.spec.protocol for r in rows}) > 1

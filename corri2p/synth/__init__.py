@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -18,11 +19,14 @@ from pathlib import Path
 from tqdm import tqdm
 
 from ..errors import Corri2pError
+from ..logs import get_logger
 from .lidar import hdl32, hdl64
 from .truth import render_object_ids, render_object_ids_nuscenes, update_meta
 
 __all__ = ["generate_kitti", "generate_nuscenes", "kitti_parts", "render_object_ids",
            "render_object_ids_nuscenes", "SIZES", "MINI_SCENES"]
+
+log = get_logger(__name__)
 
 
 @dataclass(frozen=True)
@@ -143,7 +147,8 @@ def generate_kitti(out: str | Path, sequences: tuple[str, ...] | list[str] | Non
     ids_root = Path(ids_out) if ids_out is not None else None
     update_meta(out, "sequences", {s: {"seed": seed, "frames": counts[s], "az_step_deg": az}
                                    for s in seqs}, format="kitti")
-    with tqdm(total=sum(counts.values()), desc="synth kitti", unit="frame") as bar:
+    t0 = time.perf_counter()
+    with tqdm(total=sum(counts.values()), desc="synth kitti", unit="frame", disable=None) as bar:
         if workers <= 1:
             from .kitti_writer import write_sequence
 
@@ -152,6 +157,7 @@ def generate_kitti(out: str | Path, sequences: tuple[str, ...] | list[str] | Non
                                progress=bar)
         else:
             _kitti_parallel(out, counts, seed, az, ids_root, workers, part_frames, bar)
+    log.info("synth kitti: %d frames in %.1f s", sum(counts.values()), time.perf_counter() - t0)
     return out
 
 
@@ -236,7 +242,8 @@ def generate_nuscenes(out: str | Path, version: str = "v1.0-mini", scenes: int |
     ids_root = Path(ids_out) if ids_out is not None else None
     jobs = [(out, version, sp, seed, az_step_deg, scale, ids_root) for sp in specs]
     tables = _static_tables() | {k: [] for k in _DYNAMIC}
-    with tqdm(total=len(specs), desc="synth nuscenes", unit="scene") as bar:
+    t0 = time.perf_counter()
+    with tqdm(total=len(specs), desc="synth nuscenes", unit="scene", disable=None) as bar:
         if workers <= 1:
             results = []
             for job in jobs:
@@ -248,6 +255,7 @@ def generate_nuscenes(out: str | Path, version: str = "v1.0-mini", scenes: int |
                 for r in ex.map(_nus_job, jobs):
                     results.append(r)
                     bar.update(1)
+    log.info("synth nuscenes: %d scenes in %.1f s", len(specs), time.perf_counter() - t0)
     update_meta(out, "scenes", {sp.name: sp.n_sweeps for sp in specs}, format="nuscenes",
                 version=version, seed=seed, cam_hz=specs[0].cam_hz if specs else None,
                 cam_scale=scale, az_step_deg=az_step_deg)

@@ -5,22 +5,26 @@
 ``model`` and ``loss``, ``corri2p/configs/train/<profile>.yaml`` (profiles other than
 ``paper``), the family's layer for the profile, ``layers`` and ``key=value`` overrides. The
 family is anything with ``name``, ``model_conf``, ``loss_conf`` and ``profiles``
-(:class:`corri2p.methods.family.Family`).
+(:class:`corri2p.methods.family.Family`). ``train_conf_layers`` gives that list as named
+:class:`corri2p.provenance.Layer` s and ``merge_train_layers`` merges it, so ``--explain KEY``
+(``benchmark/train.py``, ``benchmark/run.py``) shows the very layers that were merged.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+import sys
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from ..conf import build_conf
-from ..errors import Corri2pError
+from ..errors import ConfigError, Corri2pError
+from ..provenance import Layer, merge_layers, relative_source, source_of
 
-__all__ = ["JitterConf", "ValConf", "TrainConf", "PROFILES", "preset_path", "build_train_conf"]
+__all__ = ["JitterConf", "ValConf", "TrainConf", "PROFILES", "preset_path", "build_train_conf",
+           "train_conf_layers", "merge_train_layers"]
 
 PROFILES = ("paper", "cpu")
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
@@ -93,15 +97,57 @@ def build_train_conf(family: Any, profile: str = "paper", *layers: Mapping[str, 
                      overrides: Iterable[str] = (), where: str = "") -> DictConfig:
     """The frozen training config of a family's network at a profile (see module doc); a bad
     key or value raises one line naming it (prefixed with ``where``)."""
+    return merge_train_layers(train_conf_layers(family, profile, *layers, overrides=overrides,
+                                                where=where), where)
+
+
+def train_conf_layers(family: Any, profile: str = "paper",
+                      *layers: Layer | Mapping[str, Any] | None, overrides: Iterable[str] = (),
+                      where: str = "") -> list[Layer]:
+    """The layers of :func:`build_train_conf`, lowest first: ``TrainConf`` defaults, the
+    family's model and loss defaults, the profile preset (when the profile has one), the
+    family's ``profiles.<profile>``, ``layers`` (a :class:`Layer` as given, a mapping as an
+    unnamed layer) and the ``key=value`` overrides."""
     if profile not in PROFILES:
         raise Corri2pError(f"unknown profile {profile!r}; known: {', '.join(PROFILES)}")
-    base = {"family": family.name, "profile": profile,
-            "model": OmegaConf.structured(family.model_conf),
-            "loss": OmegaConf.structured(family.loss_conf)}
+    fam = _family_source(family)
+    out = [Layer("TrainConf defaults", source_of(TrainConf), TrainConf),
+           Layer(f"family {family.name} defaults", f"{source_of(family.model_conf)}, "
+                 f"{source_of(family.loss_conf)}",
+                 {"family": family.name, "profile": profile,
+                  "model": OmegaConf.structured(family.model_conf),
+                  "loss": OmegaConf.structured(family.loss_conf)})]
     preset = preset_path("train", profile)
+    if preset.is_file():
+        out.append(Layer(f"profile preset {profile}", relative_source(preset),
+                         OmegaConf.load(preset)))
+    if family.profiles.get(profile) is not None:
+        out.append(Layer(f"Family.profiles.{profile}", fam, family.profiles[profile]))
+    out += [layer if isinstance(layer, Layer) else Layer("layer", "", layer)
+            for layer in layers if layer is not None]
+    overrides = list(overrides)
+    if overrides:
+        try:
+            dotlist = OmegaConf.from_dotlist(overrides)
+        except Exception as e:  # omegaconf raises several error types for a bad dotlist
+            msg = (str(e).splitlines() or [type(e).__name__])[0]
+            raise Corri2pError(f"{where}: {msg}" if where else msg) from None
+        out.append(Layer("overrides", " ".join(overrides), dotlist))
+    return out
+
+
+def merge_train_layers(layers: Sequence[Layer], where: str = "") -> DictConfig:
+    """The frozen training config of :func:`train_conf_layers`' ``layers``; a bad key or value
+    raises one line naming it (prefixed with ``where``)."""
     try:
-        return build_conf(TrainConf, base, preset if preset.is_file() else None,
-                          family.profiles.get(profile), *layers, overrides=list(overrides))
-    except Corri2pError as e:
-        msg = str(e).removeprefix("bad configuration: ")
-        raise Corri2pError(f"{where}: {msg}" if where else msg) from None
+        return merge_layers(layers)
+    except ConfigError as e:
+        raise Corri2pError(f"{where}: {e.detail}" if where else e.detail) from None
+
+
+def _family_source(family: Any) -> str:
+    """The file of the module that defines ``family`` as its ``FAMILY``."""
+    for module in list(sys.modules.values()):
+        if getattr(module, "FAMILY", None) is family and getattr(module, "__file__", None):
+            return relative_source(module.__file__)
+    return f"family {family.name}"

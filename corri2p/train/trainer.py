@@ -39,6 +39,7 @@ from ..conf import conf_hash, conf_to_dict, save_conf
 from ..errors import Corri2pError
 from ..filehash import record_checksum
 from ..geometry import pair_seed
+from ..logs import get_logger
 from ..models.conf import check_choice
 from ..settings import outputs_dir
 from .augment import color_jitter
@@ -51,6 +52,8 @@ __all__ = ["train", "train_identity", "run_folder", "lr_factor", "LR_SCHEDULES",
 # keys that do not change what is trained (left out of the run hash and the resume check)
 _RUN_KEYS = ("out", "resume", "progress", "stop_after_epochs", "num_workers", "threads", "data",
              "device")
+
+log = get_logger(__name__)
 
 
 def train_identity(conf: DictConfig) -> dict:
@@ -132,10 +135,10 @@ def _datasets(conf: DictConfig):
 
 def read_log(run_dir: str | Path) -> list[dict]:
     """The epoch records of a run's ``log.jsonl``, in order ([] when it has none yet)."""
-    log = Path(run_dir) / "log.jsonl"
-    if not log.is_file():
+    path = Path(run_dir) / "log.jsonl"
+    if not path.is_file():
         return []
-    with open(log) as f:
+    with open(path) as f:
         return [json.loads(line) for line in f if line.strip()]
 
 
@@ -274,7 +277,7 @@ def _train(conf: DictConfig, family: Any, device: torch.device, info) -> Path:
                 f.write(json.dumps(rec) + "\n")
             msg = " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                            for k, v in rec.items())
-            tqdm.write(f"[{conf.family}] {msg}")
+            log.info("[%s] %s", conf.family, msg)
         if info.distributed:
             dist.barrier()
         ran += 1

@@ -1,0 +1,194 @@
+"""The harness's method runs: each method's predictions (pass one, in the cache
+``outputs/<dataset>/<profile>/methods/<name>-<hash(method, networks, test file)>/``) and their
+scores (pass two).
+
+A cached ``predictions.h5`` is reused only when it matches the ``.sha256`` record written
+beside it; a run of the first ``max_test_pairs`` pairs reuses a full run's file when one is
+made (its first pairs are the same predictions).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import torch
+from omegaconf import DictConfig
+from tqdm import tqdm
+
+from .. import jsonio
+from ..conf import conf_hash, conf_to_dict, save_conf
+from ..filehash import checksum_matches, sha256_file
+from ..logs import get_logger
+from .netcache import NetworkRun, train_seconds, train_steps
+from .scheduler import (
+    Job,
+    longest_first,
+    predict_seconds,
+    run_jobs,
+    share_groups,
+    stage_line,
+)
+
+if TYPE_CHECKING:
+    from ..eval.results import Entry
+    from ..methods.config import Method
+
+__all__ = ["MethodRun", "PredictSpec", "PredictJob", "method_run", "predict_missing",
+           "predict_job", "score_run"]
+
+log = get_logger(__name__)
+
+
+@dataclass
+class MethodRun:
+    """One method of a run: its options, its network runs by role, its predictions folder,
+    whether that is a full run's (scored on its first pairs) and whether this run predicts."""
+
+    method: Method
+    options: dict[str, Any]
+    networks: dict[str, NetworkRun]
+    folder: Path
+    reused_full: bool = False
+    predict: bool = False
+
+    @property
+    def predictions(self) -> Path:
+        return self.folder / "predictions.h5"
+
+
+@dataclass(frozen=True)
+class PredictSpec:
+    """What a prediction process needs of one method: its config file and protocol, its
+    options, its network run folders by role and the predictions file to write."""
+
+    config: str
+    protocol: str
+    options: dict[str, Any]
+    runs: dict[str, str]
+    out: str
+
+
+@dataclass(frozen=True)
+class PredictJob:
+    """Methods predicted at once in one process (:func:`share_groups`), on one test file."""
+
+    methods: tuple[PredictSpec, ...]
+    test_file: str
+    device: str
+    max_pairs: int | None
+    threads: int
+
+
+def _family_code(method: Method) -> str:
+    """The sha256 of a family module outside the package ("" for the shipped families, whose
+    code is the suite's commit): editing your family re-predicts."""
+    return sha256_file(method.family_path) if method.family_path else ""
+
+
+def method_run(m: Method, options: dict[str, Any], networks: dict[str, NetworkRun],
+               conf: DictConfig, out_root: Path, test_fingerprint: str) -> MethodRun:
+    """The method run of ``m`` (its cache folder by key) and whether it must predict."""
+    what = {"family": m.family.name, "pipeline": m.pipeline, "options": options,
+            "code": _family_code(m), "networks": {r: n.key for r, n in networks.items()},
+            "test": test_fingerprint}
+    key = conf_hash({**what, "max_pairs": conf.max_test_pairs})
+    folder = out_root / "methods" / f"{m.name}-{key}"
+    retrained = any(n.train for n in networks.values())
+    fresh = conf.overwrite or conf.overwrite_eval or retrained
+    run = MethodRun(m, options, networks, folder)
+    if conf.max_test_pairs and not fresh:
+        # the predictions of every pair hold those of the first n: reuse them if made
+        full = out_root / "methods" / f"{m.name}-{conf_hash({**what, 'max_pairs': 0})}"
+        if checksum_matches(full / "predictions.h5"):
+            run.folder, run.reused_full = full, True
+    run.predict = fresh or not _reusable_predictions(run.predictions)
+    return run
+
+
+def _reusable_predictions(path: Path) -> bool:
+    if not path.is_file():
+        return False
+    if checksum_matches(path):
+        return True
+    log.info("%s: has no checksum record or does not match it; predicting again", path)
+    return False
+
+
+def _spec(run: MethodRun, data: Path, test_fingerprint: str) -> PredictSpec:
+    """Write the method's ``conf.yaml`` into its folder; the spec of its prediction job."""
+    m = run.method
+    run.folder.mkdir(parents=True, exist_ok=True)
+    save_conf({"method": m.name, "config": conf_to_dict(m.conf), "path": str(m.path),
+               "options": run.options,
+               "networks": {r: conf_to_dict(n.tconf) for r, n in run.networks.items()},
+               "network_runs": {r: str(n.folder) for r, n in run.networks.items()},
+               "data": str(data), "test_fingerprint": test_fingerprint},
+              run.folder / "conf.yaml")
+    return PredictSpec(str(m.path), m.protocol, run.options,
+                       {r: str(n.folder) for r, n in run.networks.items()},
+                       str(run.predictions))
+
+
+def predict_missing(runs: list[MethodRun], conf: DictConfig, data: Path, test_file: Path,
+                    test_fingerprint: str, lb: Path, bar: tqdm) -> None:
+    """Predict every method run that must: in jobs of methods sharing networks
+    (:func:`share_groups`), the longest first, ``conf.jobs`` processes at once."""
+    todo = {r.method.name: (r, _spec(r, data, test_fingerprint)) for r in runs if r.predict}
+    seconds = predict_seconds(lb / "results.json")
+    jobs = []
+    for names in share_groups({n: tuple(sorted(s.runs.values())) for n, (_, s) in todo.items()},
+                              seconds, conf.jobs):
+        desc = names[0] + (f" (+{len(names) - 1} sharing its networks)" if len(names) > 1 else "")
+        job = PredictJob(tuple(todo[n][1] for n in names), str(test_file), conf.device,
+                         conf.max_test_pairs or None, conf.threads)
+        jobs.append((sum(seconds.get(n, math.inf) for n in names), Job(f"predict {desc}", job)))
+    ordered = [j for _, j in jobs]
+    if conf.jobs > 1:  # longest first, so that no long job starts last and runs alone
+        ordered = longest_first(ordered, {j.desc: s for s, j in jobs})
+    run_jobs(predict_job, ordered, conf.jobs, bar, stage_line(bar))
+
+
+def predict_job(job: PredictJob) -> int:
+    """Predict a job of :func:`share_groups` (its methods at once); returns how many."""
+    from ..methods import load_method
+    from ..methods.predict import PredictTask, predict_group
+
+    if job.device == "cpu" and job.threads:
+        torch.set_num_threads(job.threads)
+    # the parent loaded and checked the methods; this process only predicts with them
+    tasks = [PredictTask(load_method(s.config, check_training=False).under(s.protocol),
+                         s.runs, s.out, s.options) for s in job.methods]
+    predict_group(tasks, job.test_file, device=job.device, max_pairs=job.max_pairs)
+    return len(tasks)
+
+
+def score_run(run: MethodRun, conf: DictConfig, data: Path, test_file: Path, test_set: str,
+              first_ids: list[str], relative: Any) -> Entry:
+    """Score ``run``'s predictions (pass two): its leaderboard entry (and its
+    ``summary.json``)."""
+    from ..eval.predictions import read_predictions, restrict
+    from ..eval.results import MACHINE_ATTRS, Entry
+    from ..eval.score import score_predictions
+
+    m = run.method
+    pred = read_predictions(run.predictions)
+    if run.reused_full:  # a full run's file: its first n pairs
+        pred = restrict(pred, first_ids)
+    scores = score_predictions(pred, test_file, conf.max_test_pairs or None)
+    if not run.reused_full:  # (the full run's summary.json stays its own)
+        (run.folder / "summary.json").write_text(jsonio.dumps(scores.summary, indent=2))
+    attrs = {k: v for k, v in pred.attrs.items()
+             if isinstance(v, (str, int, float, bool)) and k not in MACHINE_ATTRS}
+    nets = run.networks
+    info = {"evaluation": m.protocol,
+            "networks": {r: n.folder.name for r, n in nets.items()},
+            "network_source": {r: "zoo" if n.from_zoo else "trained here"
+                               for r, n in nets.items()},
+            "train_steps": {r: train_steps(n.tconf, n.folder, data) for r, n in nets.items()},
+            "train_seconds": {r: train_seconds(n.folder) for r, n in nets.items()},
+            "config": relative(m.path)}
+    return Entry(m.name, m.label, "method", m.groups, test_set, scores, attrs,
+                 relative(run.predictions), info)

@@ -1,0 +1,240 @@
+"""A trained network's recorded behaviour: what makes a zoo entry (or a cached run) valid.
+
+A network stays valid while the code reproduces what it computes, not while its source bytes
+stay the same, so a refactor, a fixed typo or a moved function keeps every trained network.
+Two probes, each on data generated here from a fixed seed (:func:`write_probe_data`: random
+images and clouds made with arithmetic only, so every CPU makes the same bytes):
+
+- **forward**: the network's outputs with its trained weights on a fixed batch of
+  :data:`PROBE_PAIRS` test-mode pairs (the suite's own data feeding:
+  :class:`corri2p.data.pairs.PairDataset`), each output summarised
+  (:func:`summarise`) by its size, mean, mean absolute value, root mean square and
+  :data:`PROJECTIONS` seeded random projections;
+- **training**: the losses (and their ``desc`` / ``det`` parts) of :data:`TRAIN_STEPS`
+  optimiser steps of the suite's trainer from the network's seed on a fixed batch of
+  :data:`PROBE_PAIRS` training pairs (random crop, redrawn transform, colour jitter, the
+  family's loss, Adam): a changed initialisation, loss, augmentation, trainer or data feeding
+  moves them.
+
+:func:`compare` says which probe moved and by how much; a value agrees when
+``|now - then| <= rtol (|then| + rms)`` (``rms`` the output's root mean square), with
+:data:`FORWARD_RTOL` and :data:`TRAIN_RTOL`, well above the float rounding of one CPU class
+against another and far below any change of what a network computes. A change that is meant
+to move the outputs bumps the family's ``version`` (or :data:`corri2p.bench.netzoo
+.CORE_VERSION`), which is part of the network's key.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import logging
+import math
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from ..logs import get_logger
+
+if TYPE_CHECKING:
+    from ..methods.family import Family
+
+__all__ = ["PROBE_FORMAT", "PROBE_PAIRS", "TRAIN_STEPS", "FORWARD_RTOL", "TRAIN_RTOL",
+           "write_probe_data", "summarise", "forward_probe", "training_probe", "probe_network",
+           "compare"]
+
+log = get_logger(__name__)
+
+PROBE_FORMAT = 1
+PROBE_PAIRS = 2
+TRAIN_STEPS = 3
+PROJECTIONS = 4
+PROBE_SEED = 20261218
+FORWARD_RTOL = 1e-4
+TRAIN_RTOL = 1e-3
+# the stored probe images are this much larger than the network's crop, so that the training
+# probe's random crop moves
+_MARGIN = (8, 16)
+
+
+def _probe_pair(rng: np.random.Generator, hw: tuple[int, int], n: int, pair_id: str
+                ) -> dict[str, Any]:
+    """One pair of the pair-file contract from ``rng`` with arithmetic only (no
+    transcendental functions, whose last bits differ between CPUs): a noise image, a cloud of
+    which about two thirds lie in the camera's view, unit normals and a fixed pose."""
+    H, W = hw
+    f = 0.5 * W
+    K = np.array([[f, 0.0, (W - 1) / 2], [0.0, f, (H - 1) / 2], [0.0, 0.0, 1.0]])
+    image = rng.integers(0, 256, size=(H, W, 3), dtype=np.uint8)
+    z = rng.uniform(2.0, 40.0, n)
+    u = rng.uniform(-0.25 * W, 1.25 * W, n)
+    v = rng.uniform(-0.25 * H, 1.25 * H, n)
+    behind = rng.uniform(0.0, 1.0, n) < 0.2
+    z = np.where(behind, -z, z)
+    cam = np.stack(((u - K[0, 2]) * np.abs(z) / f, (v - K[1, 2]) * np.abs(z) / f, z), 1)
+    normals = rng.normal(size=(n, 3))
+    normals /= np.sqrt((normals**2).sum(1, keepdims=True))
+    # T_cam_pc: KITTI-like axes (x forward, y left, z up in pc) and a translation
+    R = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+    t = np.array([0.25, -1.5, 0.75])
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    points = (cam - t) @ R  # R^T (X_cam - t), exact: R is a permutation with signs
+    return {"pair_id": pair_id, "image": image, "K": K, "points": points.astype(np.float32),
+            "intensity": rng.uniform(0.0, 1.0, n).astype(np.float32),
+            "normals": (normals @ R).astype(np.float32), "T_cam_pc": T, "source": "probe"}
+
+
+def write_probe_data(folder: Path, crop_hw: tuple[int, int], num_points: int) -> Path:
+    """``train.h5`` and ``test.h5`` of :data:`PROBE_PAIRS` probe pairs each, for networks of
+    crop ``crop_hw`` seeing ``num_points`` points, into ``folder``."""
+    from ..data.pairs import write_pairs
+
+    folder.mkdir(parents=True, exist_ok=True)
+    hw = (crop_hw[0] + _MARGIN[0], crop_hw[1] + _MARGIN[1])
+    for split, offset in (("train", 0), ("test", 1)):
+        rng = np.random.default_rng([PROBE_SEED, offset])
+        pairs = [_probe_pair(rng, hw, num_points, f"probe/{split}/{i}")
+                 for i in range(PROBE_PAIRS)]
+        write_pairs(folder / f"{split}.h5", pairs,
+                    {"dataset": "probe", "split": split, "preset": "probe",
+                     "seed": PROBE_SEED, "crop_hw": list(crop_hw)})
+    return folder
+
+
+def _flatten(out: Any, prefix: str = "") -> dict[str, torch.Tensor]:
+    if torch.is_tensor(out):
+        return {prefix or "out": out}
+    items: dict[str, torch.Tensor] = {}
+    if isinstance(out, Mapping):
+        for k in sorted(out, key=str):
+            items.update(_flatten(out[k], f"{prefix}{k}."))
+    elif isinstance(out, (list, tuple)):
+        for i, v in enumerate(out):
+            items.update(_flatten(v, f"{prefix}{i}."))
+    return {k.rstrip("."): v for k, v in items.items()}
+
+
+def summarise(out: Any) -> dict[str, list[float]]:
+    """Per tensor of a network's outputs (nested keys joined by ``.``): ``[size, mean,
+    mean |x|, rms, p_1 .. p_k]`` with ``p_j = x . r_j / sqrt(size)``, ``r_j`` standard normal
+    draws seeded by the key's name and ``j`` (so any moved element moves them)."""
+    summary = {}
+    for key, t in _flatten(out).items():
+        x = t.detach().to("cpu", torch.float64).reshape(-1).numpy()
+        n = x.size
+        seed = int.from_bytes(hashlib.sha256(key.encode()).digest()[:8], "little")
+        r = np.random.default_rng(seed).standard_normal((PROJECTIONS, n)) if n else np.zeros(
+            (PROJECTIONS, 0))
+        scale = 1 / math.sqrt(n) if n else 0.0
+        summary[key] = [float(n), float(x.mean()) if n else 0.0,
+                        float(np.abs(x).mean()) if n else 0.0,
+                        float(np.sqrt((x * x).mean())) if n else 0.0,
+                        *(float(v) * scale for v in r @ x)]
+    return summary
+
+
+def _batch(path: Path, tconf: DictConfig, train: bool) -> dict[str, Any]:
+    from torch.utils.data import default_collate
+
+    from ..data.pairs import PairDataset
+
+    ds = PairDataset(path, train=train, crop_hw=tuple(tconf.model.image_hw),
+                     num_points=tconf.num_points or None, seed=int(tconf.seed))
+    return default_collate([ds[i] for i in range(len(ds))])
+
+
+def forward_probe(model: torch.nn.Module, tconf: DictConfig, data: Path
+                  ) -> dict[str, list[float]]:
+    """:func:`summarise` of ``model``'s outputs (eval mode) on the probe test pairs of
+    ``data`` (:func:`write_probe_data`)."""
+    batch = _batch(data / "test.h5", tconf, train=False)
+    model.eval()
+    with torch.no_grad():
+        out = model(batch, generator=torch.Generator().manual_seed(PROBE_SEED))
+    return summarise(out)
+
+
+def training_probe(tconf: DictConfig, family: Family, data: Path) -> dict[str, list[float]]:
+    """The per-step ``loss``, ``desc`` and ``det`` of :data:`TRAIN_STEPS` steps of the trainer
+    with ``tconf`` (its seed, model, loss, jitter, optimiser) on the probe training pairs of
+    ``data``, one step an epoch, batches of :data:`PROBE_PAIRS`, no validation."""
+    from ..train import read_log, train
+
+    run = data / "run"
+    conf = OmegaConf.merge(tconf, {
+        "data": str(data), "train_file": "train.h5", "test_file": "test.h5", "out": str(run),
+        "epochs": TRAIN_STEPS, "max_steps_per_epoch": 1, "batch_size": PROBE_PAIRS,
+        "resume": False, "progress": False, "device": "cpu", "num_workers": 0, "threads": 0,
+        "stop_after_epochs": 0, "val": {"every_epochs": 0}})
+    trainer = logging.getLogger("corri2p.train")
+    level = trainer.level
+    trainer.setLevel(logging.WARNING)  # its epoch lines are the probe's, not news
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            train(conf, family)
+    finally:
+        trainer.setLevel(level)
+    recs = read_log(run)
+    return {k: [float(r.get(k, 0.0)) for r in recs] for k in ("loss", "desc", "det")}
+
+
+def probe_network(model_path: Path, tconf: DictConfig, family: Family) -> dict[str, Any]:
+    """Both probes of the trained network ``model_path`` (a ``model.pt``) trained with
+    ``tconf``: ``{"format", "forward", "training", "torch"}``."""
+    from ..methods.predict import load_network
+
+    threads = torch.get_num_threads()
+    with tempfile.TemporaryDirectory(prefix="corri2p-probe-") as tmp:
+        data = write_probe_data(Path(tmp), tuple(tconf.model.image_hw),
+                                int(tconf.num_points or 1024))
+        model, _ = load_network(model_path, family)
+        try:
+            forward = forward_probe(model, tconf, data)
+            training = training_probe(tconf, family, data)
+        finally:
+            torch.set_num_threads(threads)
+    return {"format": PROBE_FORMAT, "forward": forward, "training": training,
+            "torch": torch.__version__}
+
+
+def _moved(then: list[float], now: list[float], rtol: float, scale: float) -> float:
+    """The largest ``|now - then| / (|then| + scale)`` (inf for another length)."""
+    if len(then) != len(now):
+        return math.inf
+    worst = 0.0
+    for a, b in zip(then, now, strict=True):
+        worst = max(worst, abs(b - a) / (abs(a) + scale + 1e-30))
+    return worst
+
+
+def compare(then: Mapping[str, Any], now: Mapping[str, Any]) -> list[str]:
+    """Why the probes ``now`` do not reproduce the recorded ``then`` (``[]``: they do): each
+    output or training quantity that moved, is new or is gone, the worst first."""
+    if then.get("format") != now.get("format"):
+        return [f"probes of format {then.get('format')} recorded, {now.get('format')} here"]
+    why: list[tuple[float, str]] = []
+    for probe, rtol in (("forward", FORWARD_RTOL), ("training", TRAIN_RTOL)):
+        a, b = dict(then.get(probe) or {}), dict(now.get(probe) or {})
+        for key in sorted(set(a) | set(b)):
+            if key not in b:
+                why.append((math.inf, f"{probe} probe: output {key!r} is gone"))
+            elif key not in a:
+                why.append((math.inf, f"{probe} probe: output {key!r} is new"))
+            else:
+                va, vb = list(a[key]), list(b[key])
+                if probe == "forward":
+                    scale = abs(va[3]) if len(va) > 3 else 0.0
+                else:
+                    scale = max((abs(v) for v in va), default=0.0) * 1e-3
+                d = _moved(va, vb, rtol, scale)
+                if d > rtol:
+                    what = f"{probe} probe: {key!r} moved by {d:.2g} (tolerance {rtol:g})"
+                    why.append((d, what))
+    return [w for _, w in sorted(why, key=lambda t: -t[0])]
