@@ -80,7 +80,8 @@ test-slow: install
 # The main job on the embedded synthetic data: every method on synthetic KITTI, Table I on
 # synthetic nuScenes. Each step is cached; a rerun with nothing changed takes seconds.
 # The networks come from the shipped zoo (zoo/) where an entry's config, data fingerprint and
-# network code version match; any other network is trained here at the bench's budget.
+# network version match and the code reproduces its probes (docs/ZOO.md); any other network
+# is trained here at the bench's budget.
 bench: install
 	$(PY) benchmark/run.py --preset default
 	$(PY) benchmark/run.py --preset nuscenes

@@ -264,7 +264,7 @@ def test_damaged_caches_are_made_again(first_run, tiny_data, capsys):
 def test_zoo_entry_is_used_on_fresh_data_and_refused_when_stale(first_run, tmp_path, capsys,
                                                                  monkeypatch):
     """A network exported into a zoo is used instead of training (no network folder, the row
-    says `zoo`) on tiny KITTI generated and prepared afresh; with another network code version
+    says `zoo`) on tiny KITTI generated and prepared afresh; with another network version
     (an intended change: its version bumped) the run refuses it, says why, and trains."""
     from omegaconf import OmegaConf
 

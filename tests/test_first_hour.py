@@ -345,7 +345,7 @@ def test_the_resources_block_is_current_and_measured():
 
 
 def test_merge_runs_keeps_what_the_kept_rows_used():
-    from corri2p.bench.harness import merge_runs
+    from corri2p.bench.merge import merge_runs
     from corri2p.eval.results import Entry
     from corri2p.eval.score import Scores
 

@@ -9,12 +9,14 @@ stale result and an unchanged one is never recomputed:
 - prepared data: ``data/prepared/<preset name>-s<seed>/`` (the prep's own manifest guards it,
   and its files are verified against it; a prep that skipped frames is retried, and the skips
   are stated in the leaderboards and ``run.json``);
-- networks: ``outputs/<dataset>/<profile>/networks/<name>-<hash(train conf, data, network
-  code version)>/``, or the shipped network zoo's entry of the same key (``zoo/``,
-  :mod:`corri2p.bench.netzoo`; ``networks=zoo``, the default) trained at the zoo's budget;
-  a network without an entry that applies is trained here at the bench's budget, and the run
-  says why the entry did not apply;
-- predictions: ``outputs/<dataset>/<profile>/methods/<name>-<hash(method, network, test)>/``
+- networks (:mod:`corri2p.bench.netcache`): ``outputs/<dataset>/<profile>/networks/<name>-
+  <hash(train conf, data, network version)>/``, or the shipped network zoo's entry of the same
+  key (``zoo/``, :mod:`corri2p.bench.netzoo`; ``networks=zoo``, the default) trained at the
+  zoo's budget, each valid while the code reproduces its recorded behaviour
+  (:mod:`corri2p.bench.netprobe`); a network without an entry that applies is trained here at
+  the bench's budget, and the run says why the entry did not apply;
+- predictions (:mod:`corri2p.bench.methodruns`):
+  ``outputs/<dataset>/<profile>/methods/<name>-<hash(method, network, test)>/``
   with ``predictions.h5`` and the resolved ``conf.yaml``.
 
 A cached ``model.pt`` or ``predictions.h5`` is reused only if it matches the ``.sha256`` record

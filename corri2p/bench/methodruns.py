@@ -10,6 +10,7 @@ made (its first pairs are the same predictions).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -166,7 +167,7 @@ def predict_job(job: PredictJob) -> int:
 
 
 def score_run(run: MethodRun, conf: DictConfig, data: Path, test_file: Path, test_set: str,
-              first_ids: list[str], relative: Any) -> Entry:
+              first_ids: list[str], relative: Callable[[Path], str]) -> Entry:
     """Score ``run``'s predictions (pass two): its leaderboard entry (and its
     ``summary.json``)."""
     from ..eval.predictions import read_predictions, restrict

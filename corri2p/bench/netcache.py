@@ -27,6 +27,7 @@ from ..provenance import Layer
 from ..train import train_identity
 from .netzoo import (
     NetworkCode,
+    ZooEntry,
     behaviour_record,
     lookup,
     network_key,
@@ -39,6 +40,7 @@ from .netzoo import (
 
 if TYPE_CHECKING:
     from ..methods.config import Method
+    from ..methods.family import Family
 
 __all__ = ["NetworkRun", "TrainJob", "NetworkSource", "zoo_train_conf", "resolve_network",
            "reusable_model", "resumable", "run_folder", "train_job", "train_seconds",
@@ -85,7 +87,7 @@ class NetworkSource:
     spec: dict[str, Any] = field(init=False)
     said: set[str] = field(default_factory=set)
     why: dict[str, str] = field(default_factory=dict)  # network@protocol -> why not applied
-    found: dict[tuple[str, str, str], tuple[Any, str]] = field(default_factory=dict)
+    found: dict[tuple[str, str, str], tuple[ZooEntry | None, str]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.root = zoo_root(self.conf.zoo)
@@ -227,7 +229,7 @@ def resumable(run_dir: Path) -> bool:
         return False
 
 
-def write_behaviour(run_dir: Path, tconf: DictConfig, family: Any, version: str,
+def write_behaviour(run_dir: Path, tconf: DictConfig, family: Family, version: str,
                     digest: str) -> dict[str, Any]:
     """Probe the finished run ``run_dir`` and write its ``behaviour.json``."""
     from .netprobe import probe_network
