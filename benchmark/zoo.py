@@ -61,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     check = args.command == "check"
     lines, ok = check_zoo(args.zoo, args.dataset, probe=args.probe and check,
-                          record=args.record and check)
+                          record=args.record and check, list_only=not check)
     print("\n".join(lines) if lines else "the zoo has no entries")
     return 0 if ok or args.command == "list" else 1
 

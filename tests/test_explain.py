@@ -121,3 +121,12 @@ def test_an_unknown_key_fails_in_one_line_naming_the_valid_ones(script, key, clo
     assert proc.returncode == 2 and proc.stdout == ""
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and f"did you mean {close}" in lines[0] and "valid:" in lines[0]
+
+
+@pytest.mark.parametrize("override", ["jobs=[1,", "methods=${foo"])
+def test_a_malformed_override_is_one_line(override):
+    from corri2p.bench.harness import build_bench_conf
+    from corri2p.errors import Corri2pError
+
+    with pytest.raises(Corri2pError, match=r"^bench: "):
+        build_bench_conf("", [override])

@@ -159,21 +159,35 @@ def test_submit_refuses_older_folders_and_other_profiles(with_my_method, tiny_da
     assert proc.returncode == 2 and "image 80x256 differs from the 160x512" in proc.stderr
 
 
-@pytest.mark.slow  # a second harness run: make test-slow
+@pytest.mark.slow  # two more harness runs: make test-slow
 def test_editing_an_outside_family_retrains_it(with_my_method, tiny_data):
+    """A comment added to the family keeps its trained network (its probes reproduce; the
+    method is predicted again); an edit of what the network computes retrains it."""
     tmp, lb = with_my_method
     module = tmp / "mymethods" / "frustum_mlp.py"
     original = module.read_text()
-    module.write_text(original + "\n# edited: another version of the family\n")
     nets = tmp / "outputs" / "synth-kitti" / "cpu" / "networks"
-    before = {d.name for d in nets.glob("frustum_mlp-*")}
-    try:
-        proc = run_cli("benchmark/run.py", "--method-dir", str(tmp / "mymethods"), "--methods",
-                       "frustum_mlp_2d", "--data", str(tiny_data), "--outputs",
-                       str(tmp / "outputs"), "--leaderboards", str(tmp / "lb-edited"),
-                       "jobs=1", *[f"net.frustum_mlp.{o}" for o in TINY])
-    finally:  # the session's run is shared: leave the family as the doc wrote it
-        module.write_text(original)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    after = {d.name for d in nets.glob("frustum_mlp-*")}
-    assert len(after - before) == 1  # its code is in the cache key
+
+    def models() -> dict[str, bytes]:
+        return {d.name: (d / "model.pt").read_bytes() for d in nets.glob("frustum_mlp-*")}
+
+    def run(text: str, out: str):
+        module.write_text(text)
+        before = models()
+        try:
+            proc = run_cli("benchmark/run.py", "--method-dir", str(tmp / "mymethods"),
+                           "--methods", "frustum_mlp_2d", "--data", str(tiny_data),
+                           "--outputs", str(tmp / "outputs"), "--leaderboards",
+                           str(tmp / out), "jobs=1", *[f"net.frustum_mlp.{o}" for o in TINY])
+        finally:  # the session's run is shared: leave the family as the doc wrote it
+            module.write_text(original)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        after = models()
+        return [n for n in after if before.get(n) != after[n]], proc.stderr
+
+    changed, err = run(original + "\n# edited: a comment\n", "lb-comment")
+    assert changed == [] and "its probes reproduce it" in err
+    assert "pts / 10.0" in original
+    changed, err = run(original.replace("pts / 10.0", "pts / 20.0"), "lb-edited")
+    assert len(changed) == 1, err[-2000:]  # the same run folder (key), trained again
+    assert "does not reproduce it (forward probe" in err and "training it again" in err

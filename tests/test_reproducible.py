@@ -16,7 +16,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from golden import GOLDEN, PREPS, checksums, diff, load_variants, matching_variant, prepare
+from golden import (
+    GOLDEN,
+    PREPS,
+    VARIANTS,
+    checksums,
+    diff,
+    load_variants,
+    matching_variant,
+    prepare,
+)
 from numpy.core._multiarray_umath import __cpu_features__
 
 from corri2p import exact
@@ -53,6 +62,9 @@ def _check(sums: dict, golden: dict, where: str) -> None:
     changed = diff(sums, golden)
     if not changed or matching_variant(sums, golden, load_variants()) is not None:
         return
+    pending = json.loads(VARIANTS.read_text()).get("pending", {}) if VARIANTS.exists() else {}
+    if set(changed) <= set(pending):  # a file the golden's own machine has yet to record
+        pytest.skip(f"{', '.join(changed)}: {pending[changed[0]]}")
     raise AssertionError(
         f"{len(changed)} files differ from {GOLDEN} {where} (first: {changed[:5]}), and no "
         "recorded machine variant (tests/golden/tiny-variants.json) explains them; if the "

@@ -30,6 +30,7 @@ from corri2p.bench.netzoo import (
 )
 from corri2p.errors import Corri2pError
 from corri2p.methods import load_method
+from corri2p.settings import outputs_dir
 from corri2p.train import build_train_conf, train, train_identity
 from corri2p.train.synthetic import write_synthetic_pairs
 
@@ -95,6 +96,7 @@ def test_entry_records_what_it_is(trained):
     probes = meta["probes"]
     assert {"img_feat", "pc_feat", "img_score", "pc_score"} <= set(probes["forward"])
     assert len(probes["training"]["loss"]) == 3 and all(v > 0 for v in probes["training"]["loss"])
+    assert probes["training"]["lr"] == [1.0]  # one epoch at a constant lr
     assert meta["command"].startswith("python benchmark/zoo.py build")
     assert meta["sha256"] == netzoo.sha256_file(entry.model)
     assert {p.name for p in entry.path.iterdir()} >= {"model.pt", "log.jsonl", "conf.yaml",
@@ -178,6 +180,7 @@ def test_a_change_of_behaviour_makes_the_entry_stale(trained, tmp_path, monkeypa
 
 
 def test_probes_compare_by_tolerance():
+    nan = float("nan")
     then = {"format": 1, "forward": {"x": [4.0, 1.0, 1.0, 1.0, 0.5]},
             "training": {"loss": [2.0, 1.9]}}
     assert compare(then, then) == []
@@ -189,6 +192,10 @@ def test_probes_compare_by_tolerance():
     why = compare(then, far)
     assert any("'y' is new" in w for w in why) and any("'x' moved" in w for w in why)
     assert any("'loss' moved" in w for w in why)
+    gone_wrong = {"format": 1, "forward": {"x": [4.0, nan, nan, nan, nan]},
+                  "training": {"loss": [nan, nan]}}
+    assert len(compare(then, gone_wrong)) == 2  # a NaN never agrees with a number
+    assert compare(gone_wrong, gone_wrong) == []
 
 
 def test_damaged_entry_is_refused(trained, tmp_path, capsys):
@@ -255,7 +262,7 @@ def test_shipped_zoo_is_current():
     for e in entries:
         code = codes.setdefault(e.meta["family"], NetworkCode.builtin(e.meta["family"]))
         why = netzoo.verify(e, e.meta["config"], e.meta["data_fingerprint"], code.version)
-        why = why or reproduces(e.meta, e.model, e.meta["config"], code, None)
+        why = why or reproduces(e.meta, e.model, e.meta["config"], code, outputs_dir() / "probes")
         if why:
             stale.append(f"{e.path.name}: {'; '.join(why)}")
         assert e.meta["steps"] > 0 and e.meta["command"].startswith("python benchmark/zoo.py")

@@ -143,15 +143,22 @@ def bench_conf_layers(preset: str = "", overrides: Sequence[str] = (),
     ``values`` (the command line's flags), then ``key=value`` overrides
     (``benchmark/run.py --explain`` lists them)."""
     layers = [Layer("BenchConf defaults", source_of(BenchConf), BenchConf)]
-    if preset:
-        path = bench_preset_path(preset)
-        layers.append(Layer(f"bench preset {path.stem}", relative_source(path),
-                            OmegaConf.load(path)))
-    if values:
-        layers.append(Layer("command-line flags", " ".join(f"--{k}" for k in values), values))
-    if overrides:
-        layers.append(Layer("command line", " ".join(overrides),
-                            OmegaConf.from_dotlist(list(overrides))))
+    try:
+        if preset:
+            path = bench_preset_path(preset)
+            layers.append(Layer(f"bench preset {path.stem}", relative_source(path),
+                                OmegaConf.load(path)))
+        if values:
+            layers.append(Layer("command-line flags", " ".join(f"--{k}" for k in values),
+                                values))
+        if overrides:
+            layers.append(Layer("command line", " ".join(overrides),
+                                OmegaConf.from_dotlist(list(overrides))))
+    except Corri2pError:
+        raise
+    except Exception as e:  # bad YAML in a preset, a bad key=value: omegaconf's or yaml's
+        first = (str(e).splitlines() or [type(e).__name__])[0]
+        raise Corri2pError(f"bench: {first}") from None
     return layers
 
 
@@ -362,9 +369,9 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
     ws = open_workspace(conf, plan, t0)
     networks = resolve_networks(ws, plan)
     runs = resolve_method_runs(ws, plan, networks)
-    bar = tqdm(total=sum(n.train for n in networks.values()) + sum(r.predict for r in runs)
-               + len(runs) + 1, desc="benchmark", unit="stage", dynamic_ncols=True,
-               file=sys.stderr, disable=None)
+    trains = sum(n.train for n in {id(n): n for n in networks.values()}.values())
+    bar = tqdm(total=trains + sum(r.predict for r in runs) + len(runs) + 1, desc="benchmark",
+               unit="stage", dynamic_ncols=True, file=sys.stderr, disable=None)
     check_contracts([r for r in runs if any(n.train for n in r.networks.values())],
                     ws.test_file, conf.device)
     train_missing(ws, networks, bar)

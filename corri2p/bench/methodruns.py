@@ -9,6 +9,7 @@ made (its first pairs are the same predictions).
 
 from __future__ import annotations
 
+import hashlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -83,17 +84,32 @@ class PredictJob:
     threads: int
 
 
-def _family_code(method: Method) -> str:
-    """The sha256 of a family module outside the package ("" for the shipped families, whose
-    code is the suite's commit): editing your family re-predicts."""
-    return sha256_file(method.family_path) if method.family_path else ""
+# the code a method's predictions depend on besides its networks (which are valid by their
+# behaviour): its family module, the pipelines, samplers, solvers and pass one, the data
+# feeding and geometry; predictions are cheap, so they are keyed by these files' bytes
+PREDICTION_FILES = ("methods", "solvers", "eval/predictions.py", "data/pairs.py",
+                    "data/cloud.py", "geometry.py", "exact.py")
+
+
+def prediction_code(method: Method) -> str:
+    """sha256 of :data:`PREDICTION_FILES` and the method's family module (a contributor's
+    own too): an edit to any of them predicts again."""
+    from .netzoo import PACKAGE, family_module
+
+    h = hashlib.sha256()
+    for name in PREDICTION_FILES:
+        p = PACKAGE / name
+        for f in sorted(p.rglob("*.py")) if p.is_dir() else [p]:
+            h.update(str(f.relative_to(PACKAGE)).encode() + b"\0" + f.read_bytes() + b"\0")
+    h.update(sha256_file(family_module(method)).encode())
+    return h.hexdigest()
 
 
 def method_run(m: Method, options: dict[str, Any], networks: dict[str, NetworkRun],
                conf: DictConfig, out_root: Path, test_fingerprint: str) -> MethodRun:
     """The method run of ``m`` (its cache folder by key) and whether it must predict."""
     what = {"family": m.family.name, "pipeline": m.pipeline, "options": options,
-            "code": _family_code(m), "networks": {r: n.key for r, n in networks.items()},
+            "code": prediction_code(m), "networks": {r: n.key for r, n in networks.items()},
             "test": test_fingerprint}
     key = conf_hash({**what, "max_pairs": conf.max_test_pairs})
     folder = out_root / "methods" / f"{m.name}-{key}"

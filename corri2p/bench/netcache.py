@@ -156,7 +156,10 @@ def resolve_network(m: Method, role: str, conf: DictConfig, data: Path, fingerpr
     if entry is not None:
         folder, tconf = entry
         key = folder.name.rsplit("-", 1)[1]
-        return known.setdefault(key, NetworkRun(folder, key, tconf, m, label, from_zoo=True))
+        run = known.setdefault(key, NetworkRun(folder, key, tconf, m, label, from_zoo=True))
+        if not run.from_zoo:  # an earlier method's network of the same key: the zoo's too
+            run.folder, run.tconf, run.from_zoo = folder, tconf, True
+        return run
     tconf = network_train_conf(m, conf.profile, str(data), layer, role)
     key = network_key(train_identity(tconf), fingerprint, NetworkCode.of(m).version)
     if key not in known:
@@ -198,19 +201,37 @@ def reusable_model(run: NetworkRun, memo: Path | None) -> bool:
         if ok:
             record_checksum(model)
     why = "does not match its checksum record, or is no safe checkpoint (damaged or replaced)"
+    damaged = not ok
     if ok:
         code = NetworkCode.of(run.method)
         record_path = run.folder / "behaviour.json"
-        if not record_path.is_file():
+        if record_path.is_file():
+            record = json.loads(record_path.read_text())
+            moved = reproduces(record, model, train_identity(run.tconf), code, memo, run.label)
+            ok, why = not moved, "; ".join(moved)
+        elif _trained_by(run.folder) == code.digest:  # killed while recording its probes
             write_behaviour(run.folder, run.tconf, code.family, code.version, code.digest)
-            return True
-        record = json.loads(record_path.read_text())
-        moved = reproduces(record, model, train_identity(run.tconf), code, memo, run.label)
-        ok, why = not moved, "; ".join(moved)
-    if not ok:
+        else:
+            ok, why = False, "has no record of its behaviour and was trained by other code"
+    if not ok and damaged:
         log.info("%s: %s; training it again", model, why)
         shutil.rmtree(run.folder)
+    elif not ok:  # a verdict on its behaviour: the old run is kept, not deleted
+        stale = run.folder.parent / ".stale" / run.folder.name
+        log.info("%s: %s; training it again (the old run is kept in %s)", model, why, stale)
+        if stale.exists():
+            shutil.rmtree(stale)
+        stale.parent.mkdir(parents=True, exist_ok=True)
+        run.folder.rename(stale)
     return bool(ok)
+
+
+def _trained_by(run_dir: Path) -> str:
+    """The source digest of the code that trains or trained ``run_dir`` ("" if unknown)."""
+    try:
+        return str(json.loads((run_dir / "trained_by.json").read_text())["source_digest"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return ""
 
 
 def resumable(run_dir: Path) -> bool:
@@ -257,9 +278,12 @@ def train_job_of(run: NetworkRun, conf: DictConfig) -> TrainJob:
     removed when ``overwrite`` or unresumable)."""
     if run.folder.exists() and (conf.overwrite or not resumable(run.folder)):
         shutil.rmtree(run.folder)
-    run.folder.parent.mkdir(parents=True, exist_ok=True)
+    run.folder.mkdir(parents=True, exist_ok=True)
     code = NetworkCode.of(run.method)
-    tconf = OmegaConf.merge(run.tconf, {"out": str(run.folder), "resume": run.folder.exists(),
+    (run.folder / "trained_by.json").write_text(json.dumps(
+        {"version": code.version, "source_digest": code.digest}) + "\n")
+    resume = (run.folder / "checkpoint.pt").is_file()
+    tconf = OmegaConf.merge(run.tconf, {"out": str(run.folder), "resume": resume,
                                         "device": conf.device, "progress": conf.jobs <= 1})
     return TrainJob(run.method.ref(), tconf, code.version, code.digest)
 

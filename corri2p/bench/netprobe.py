@@ -9,19 +9,22 @@ images and clouds made with arithmetic only, so every CPU makes the same bytes):
   :data:`PROBE_PAIRS` test-mode pairs (the suite's own data feeding:
   :class:`corri2p.data.pairs.PairDataset`), each output summarised
   (:func:`summarise`) by its size, mean, mean absolute value, root mean square and
-  :data:`PROJECTIONS` seeded random projections;
-- **training**: the losses (and their ``desc`` / ``det`` parts) of :data:`TRAIN_STEPS`
-  optimiser steps of the suite's trainer from the network's seed on a fixed batch of
-  :data:`PROBE_PAIRS` training pairs (random crop, redrawn transform, colour jitter, the
-  family's loss, Adam): a changed initialisation, loss, augmentation, trainer or data feeding
-  moves them.
+  :data:`PROJECTIONS` seeded random projections (a change of one element of an output of
+  ``n`` elements by more than about ``1e-4 sqrt(n)`` of its rms moves them);
+- **training**: the per-epoch losses (and their ``desc`` / ``det`` parts) of
+  :data:`TRAIN_EPOCHS` epochs of 2 optimiser steps of the suite's trainer from the network's
+  seed on :data:`TRAIN_PAIRS` training pairs in batches of 2 (shuffling, random crop, redrawn
+  transform, colour jitter, the family's loss, Adam), and the learning-rate factor of every
+  epoch of the network's schedule: a changed initialisation, loss, augmentation, shuffling,
+  optimiser step, schedule or data feeding moves them (resuming is not probed).
 
 :func:`compare` says which probe moved and by how much; a value agrees when
-``|now - then| <= rtol (|then| + rms)`` (``rms`` the output's root mean square), with
-:data:`FORWARD_RTOL` and :data:`TRAIN_RTOL`, well above the float rounding of one CPU class
-against another and far below any change of what a network computes. A change that is meant
-to move the outputs bumps the family's ``version`` (or :data:`corri2p.bench.netzoo
-.CORE_VERSION`), which is part of the network's key.
+``|now - then| <= rtol (|then| + s)`` (``s``: the output's root mean square for the forward
+probe, 1e-3 of the largest value for the training one; a non-finite value agrees only with
+the same), with :data:`FORWARD_RTOL` and :data:`TRAIN_RTOL`, well above the float rounding
+of one CPU class against another and far below any change of what a network computes. A
+change that is meant to move the outputs bumps the family's ``version`` (or
+:data:`corri2p.bench.netzoo.CORE_VERSION`), which is part of the network's key.
 """
 
 from __future__ import annotations
@@ -52,8 +55,10 @@ __all__ = ["PROBE_FORMAT", "PROBE_PAIRS", "TRAIN_STEPS", "FORWARD_RTOL", "TRAIN_
 log = get_logger(__name__)
 
 PROBE_FORMAT = 1
-PROBE_PAIRS = 2
-TRAIN_STEPS = 3
+PROBE_PAIRS = 2  # test pairs of the forward probe
+TRAIN_PAIRS = 4  # training pairs of the training probe, in batches of 2
+TRAIN_EPOCHS = 3  # of 2 steps each
+TRAIN_STEPS = TRAIN_EPOCHS * 2
 PROJECTIONS = 4
 PROBE_SEED = 20261218
 FORWARD_RTOL = 1e-4
@@ -92,16 +97,15 @@ def _probe_pair(rng: np.random.Generator, hw: tuple[int, int], n: int, pair_id: 
 
 
 def write_probe_data(folder: Path, crop_hw: tuple[int, int], num_points: int) -> Path:
-    """``train.h5`` and ``test.h5`` of :data:`PROBE_PAIRS` probe pairs each, for networks of
-    crop ``crop_hw`` seeing ``num_points`` points, into ``folder``."""
+    """``train.h5`` (:data:`TRAIN_PAIRS` probe pairs) and ``test.h5`` (:data:`PROBE_PAIRS`),
+    for networks of crop ``crop_hw`` seeing ``num_points`` points, into ``folder``."""
     from ..data.pairs import write_pairs
 
     folder.mkdir(parents=True, exist_ok=True)
     hw = (crop_hw[0] + _MARGIN[0], crop_hw[1] + _MARGIN[1])
-    for split, offset in (("train", 0), ("test", 1)):
+    for split, offset, n in (("train", 0, TRAIN_PAIRS), ("test", 1, PROBE_PAIRS)):
         rng = np.random.default_rng([PROBE_SEED, offset])
-        pairs = [_probe_pair(rng, hw, num_points, f"probe/{split}/{i}")
-                 for i in range(PROBE_PAIRS)]
+        pairs = [_probe_pair(rng, hw, num_points, f"probe/{split}/{i}") for i in range(n)]
         write_pairs(folder / f"{split}.h5", pairs,
                     {"dataset": "probe", "split": split, "preset": "probe",
                      "seed": PROBE_SEED, "crop_hw": list(crop_hw)})
@@ -162,16 +166,18 @@ def forward_probe(model: torch.nn.Module, tconf: DictConfig, data: Path
 
 
 def training_probe(tconf: DictConfig, family: Family, data: Path) -> dict[str, list[float]]:
-    """The per-step ``loss``, ``desc`` and ``det`` of :data:`TRAIN_STEPS` steps of the trainer
-    with ``tconf`` (its seed, model, loss, jitter, optimiser) on the probe training pairs of
-    ``data``, one step an epoch, batches of :data:`PROBE_PAIRS`, no validation."""
+    """The per-epoch ``loss``, ``desc`` and ``det`` of :data:`TRAIN_EPOCHS` epochs of 2 steps
+    of the trainer with ``tconf`` (its seed, model, loss, jitter, optimiser, shuffling) on the
+    :data:`TRAIN_PAIRS` probe training pairs of ``data``, batches of 2, no validation; and
+    ``lr``, the learning-rate factor of every epoch of ``tconf``'s own schedule."""
     from ..train import read_log, train
+    from ..train.trainer import lr_factor
 
     run = data / "run"
     conf = OmegaConf.merge(tconf, {
         "data": str(data), "train_file": "train.h5", "test_file": "test.h5", "out": str(run),
-        "epochs": TRAIN_STEPS, "max_steps_per_epoch": 1, "batch_size": PROBE_PAIRS,
-        "resume": False, "progress": False, "device": "cpu", "num_workers": 0, "threads": 0,
+        "epochs": TRAIN_EPOCHS, "max_steps_per_epoch": 2, "batch_size": 2,
+        "resume": False, "progress": False, "device": "cpu", "num_workers": 0, "threads": 1,
         "stop_after_epochs": 0, "val": {"every_epochs": 0}})
     trainer = logging.getLogger("corri2p.train")
     level = trainer.level
@@ -182,15 +188,21 @@ def training_probe(tconf: DictConfig, family: Family, data: Path) -> dict[str, l
     finally:
         trainer.setLevel(level)
     recs = read_log(run)
-    return {k: [float(r.get(k, 0.0)) for r in recs] for k in ("loss", "desc", "det")}
+    out = {k: [float(r.get(k, 0.0)) for r in recs] for k in ("loss", "desc", "det")}
+    out["lr"] = [lr_factor(e, tconf.lr_gamma, tconf.lr_step_epochs, tconf.lr, tconf.lr_min,
+                           schedule=tconf.get("lr_schedule", "step"))
+                 for e in range(int(tconf.epochs))]
+    return out
 
 
 def probe_network(model_path: Path, tconf: DictConfig, family: Family) -> dict[str, Any]:
     """Both probes of the trained network ``model_path`` (a ``model.pt``) trained with
-    ``tconf``: ``{"format", "forward", "training", "torch"}``."""
+    ``tconf``: ``{"format", "forward", "training", "torch"}``, on the CPU with one thread
+    (a paper-profile network is probed at its full size: a minute or so)."""
     from ..methods.predict import load_network
 
-    threads = torch.get_num_threads()
+    threads, rng = torch.get_num_threads(), torch.get_rng_state()
+    torch.set_num_threads(1)  # one summation order, wherever it is recorded or checked
     with tempfile.TemporaryDirectory(prefix="corri2p-probe-") as tmp:
         data = write_probe_data(Path(tmp), tuple(tconf.model.image_hw),
                                 int(tconf.num_points or 1024))
@@ -198,18 +210,24 @@ def probe_network(model_path: Path, tconf: DictConfig, family: Family) -> dict[s
         try:
             forward = forward_probe(model, tconf, data)
             training = training_probe(tconf, family, data)
-        finally:
+        finally:  # the trainer seeds torch: the caller's threads and random state stay
             torch.set_num_threads(threads)
+            torch.set_rng_state(rng)
     return {"format": PROBE_FORMAT, "forward": forward, "training": training,
             "torch": torch.__version__}
 
 
 def _moved(then: list[float], now: list[float], rtol: float, scale: float) -> float:
-    """The largest ``|now - then| / (|then| + scale)`` (inf for another length)."""
+    """The largest ``|now - then| / (|then| + scale)`` (inf for another length, or where one
+    value is not finite and the other not the same)."""
     if len(then) != len(now):
         return math.inf
     worst = 0.0
     for a, b in zip(then, now, strict=True):
+        if not (math.isfinite(a) and math.isfinite(b)):
+            if not (a == b or (math.isnan(a) and math.isnan(b))):
+                return math.inf
+            continue
         worst = max(worst, abs(b - a) / (abs(a) + scale + 1e-30))
     return worst
 

@@ -64,8 +64,8 @@ PACKAGE = Path(__file__).resolve().parent.parent
 # The code that builds, feeds and trains a network, besides its config. Their bytes (and the
 # family module's) make the source digest: while it is the recorded one, a network's probes
 # need not be recomputed (:func:`reproduces`); a change to them only costs one probe.
-SOURCE_FILES = ("models", "train", "losses.py", "data/pairs.py", "geometry.py", "exact.py",
-                "methods/networks.py")
+SOURCE_FILES = ("models", "train", "losses.py", "data/pairs.py", "data/cloud.py", "geometry.py",
+                "exact.py", "methods/networks.py", "methods/family.py")
 # the conf.yaml keys that are the training machine's, not the network's
 _MACHINE_KEYS = ("data", "out", "device", "resume", "progress", "threads", "num_workers")
 
@@ -89,13 +89,17 @@ def network_version(family: Family) -> str:
 
 
 def source_digest(family_file: Path, package: Path = PACKAGE) -> str:
-    """sha256 of the files of :data:`SOURCE_FILES` (under ``package``) and the family module
-    ``family_file``, each by path (relative to the package, or the file's name) and content."""
+    """sha256 of the torch and numpy versions and the files of :data:`SOURCE_FILES` (under
+    ``package``) and the family module ``family_file``, each by path (relative to the package,
+    or the file's name) and content."""
+    import numpy
+    import torch
+
     files: list[Path] = []
     for name in SOURCE_FILES:
         p = package / name
         files += sorted(p.rglob("*.py")) if p.is_dir() else [p]
-    h = hashlib.sha256()
+    h = hashlib.sha256(f"torch {torch.__version__} numpy {numpy.__version__}\0".encode())
     for f in [*files, family_file]:
         rel = f.relative_to(package) if f.is_relative_to(package) else Path(f.name)
         h.update(str(rel).encode() + b"\0" + f.read_bytes() + b"\0")
@@ -266,25 +270,30 @@ def reproduces(record: dict[str, Any], model: Path, identity: dict[str, Any],
         return []
     if not record.get("probes"):
         return ["it records no probes of its behaviour"]
-    name = f"{sha256_file(model)[:16]}-{conf_hash(identity)}-{code.digest[:16]}.json"
-    if memo is not None and (memo / name).is_file():
-        try:
-            return list(json.loads((memo / name).read_text())["why"])
-        except (OSError, ValueError, KeyError, TypeError):
-            pass  # a torn memo: probe again
-    from .netprobe import compare, probe_network
+    from .netprobe import PROBE_FORMAT, compare, probe_network
 
-    t0 = time.perf_counter()
-    why = compare(record["probes"], probe_network(model, OmegaConf.create(identity),
-                                                  code.family))
-    log.info("%s: the network code changed since it was recorded; its probes %s (%.1f s)",
-             label or model.parent.name,
-             "reproduce it" if not why else "moved: " + why[0], time.perf_counter() - t0)
-    if memo is not None:
-        memo.mkdir(parents=True, exist_ok=True)
-        tmp = memo / f".{name}.{os.getpid()}"
-        tmp.write_text(json.dumps({"why": why, "model": str(model)}) + "\n")
-        os.replace(tmp, memo / name)
+    name = conf_hash({"model": sha256_file(model), "identity": identity, "code": code.digest,
+                      "probes": record["probes"], "format": PROBE_FORMAT,
+                      "probe_code": sha256_file(Path(__file__).with_name("netprobe.py"))},
+                     length=32) + ".json"
+    why: list[str] | None = None
+    if memo is not None and (memo / name).is_file() and not force:
+        try:
+            why = [str(w) for w in json.loads((memo / name).read_text())["why"]]
+        except (OSError, ValueError, KeyError, TypeError):
+            why = None  # a torn memo: probe again
+    if why is None:
+        t0 = time.perf_counter()
+        why = compare(record["probes"], probe_network(model, OmegaConf.create(identity),
+                                                      code.family))
+        log.info("%s: the network code changed since it was recorded; its probes %s (%.1f s)",
+                 label or model.parent.name,
+                 "reproduce it" if not why else "moved: " + why[0], time.perf_counter() - t0)
+        if memo is not None:
+            memo.mkdir(parents=True, exist_ok=True)
+            tmp = memo / f".{name}.{os.getpid()}"
+            tmp.write_text(json.dumps({"why": why, "model": str(model)}) + "\n")
+            os.replace(tmp, memo / name)
     return [f"the code here does not reproduce it ({w})" for w in why]
 
 

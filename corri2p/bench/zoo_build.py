@@ -206,13 +206,14 @@ def _builtin_code(e: Any, memo: dict[str, NetworkCode]) -> NetworkCode:
 
 
 def check_zoo(root: Path | str = "", datasets: Sequence[str] = (), probe: bool = False,
-              record: bool = False) -> tuple[list[str], bool]:
+              record: bool = False, list_only: bool = False) -> tuple[list[str], bool]:
     """Each entry of the zoo against the code here: its network version, its ``model.pt``
     against its sha256, and its recorded behaviour (:func:`corri2p.bench.netzoo.reproduces`;
     ``probe``: recompute its probes even where the code's source digest is the recorded one).
     ``record``: write the code's source digest into each current entry whose probes the
     changed code reproduced, so that later runs need not probe it (commit the entries then).
-    One line per entry; ``ok`` is False when an entry is stale."""
+    ``list_only``: the entries without their behaviour (nothing probed). One line per entry;
+    ``ok`` is False when an entry is stale."""
     root = zoo_root(root)
     lines, ok, codes = [], True, {}
     for e in read_entries(root):
@@ -221,7 +222,10 @@ def check_zoo(root: Path | str = "", datasets: Sequence[str] = (), probe: bool =
         code = _builtin_code(e, codes)
         why = verify(e, e.meta["config"], e.meta["data_fingerprint"], code.version)
         same = e.meta.get("source_digest") == code.digest
-        if not why:
+        if list_only:
+            why = []
+            same, probe = True, False
+        elif not why:
             why = reproduces(e.meta, e.model, e.meta["config"], code,
                              None if probe else outputs_dir() / "probes",
                              force=probe)
@@ -229,6 +233,8 @@ def check_zoo(root: Path | str = "", datasets: Sequence[str] = (), probe: bool =
         size = e.meta.get("size_bytes", 0) / 1e6
         state = ("current (" + ("its code unchanged" if same and not probe else
                                 "its probes reproduce") + ")")
+        if list_only:
+            state = f"network version {e.meta.get('version')}"
         if record and not why and not same:
             write_entry(e.path, {**e.meta, "source_digest": code.digest})
             state += "; source digest recorded"
@@ -294,5 +300,6 @@ def migrate_zoo(root: Path | str = "", overrides: Sequence[str] = (),
             e.path.rename(dest)
         lines.append(f"{e.path.relative_to(root)} -> {dest.name}: probes recorded "
                      f"({len(probes['forward'])} outputs, {len(probes['training']['loss'])} "
-                     "training steps" + (", reproduced by the code here" if then else "") + ")")
+                     "training epochs" + (", reproduced by the code here" if then else "")
+                     + ")")
     return lines or ["no entry of format 1"]

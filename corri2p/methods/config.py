@@ -42,6 +42,7 @@ method's training config (``corri2p.methods.networks`` documents its layers).
 
 from __future__ import annotations
 
+import hashlib
 import importlib
 import importlib.util
 import json
@@ -184,7 +185,7 @@ class Method:
 
 def load_family(name: str, module_path: str | Path = "") -> Family:
     """The family ``name``: ``corri2p.methods.<name>`` for a built-in family, else the module
-    file ``module_path`` (imported once per process); its ``FAMILY`` attribute."""
+    file ``module_path`` (imported once per process and content); its ``FAMILY`` attribute."""
     if not module_path:
         if name not in BUILTIN_FAMILIES:
             raise Corri2pError(f"unknown family {name!r}; built in: {', '.join(BUILTIN_FAMILIES)}"
@@ -192,7 +193,11 @@ def load_family(name: str, module_path: str | Path = "") -> Family:
         module = importlib.import_module(f"{__package__}.{name}")
     else:
         path = Path(module_path).resolve()
-        mod_name = f"corri2p_family_{name}_{abs(hash(str(path))):x}"
+        try:  # keyed by content too: an edited module is imported again in the same process
+            digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+        except OSError as e:
+            raise Corri2pError(f"{path}: cannot be read as a family module ({e})") from None
+        mod_name = f"corri2p_family_{name}_{abs(hash(str(path))):x}_{digest}"
         module = sys.modules.get(mod_name)
         if module is None:
             spec = importlib.util.spec_from_file_location(mod_name, path)

@@ -15,6 +15,9 @@ of your own beside your config, docs/ADDING_A_METHOD.md) defines one :class:`Fam
   raises on a bad option value before any work starts, and optionally the ``fields`` its rows
   hold (checked on the first test pair with untrained networks before anything trains:
   ``corri2p.methods.predict.check_contract``);
+- ``version``: bumped with a change meant to move what its networks compute or how they
+  train (their trained networks then stop applying); a change that moves nothing needs no
+  bump (:mod:`corri2p.bench.netprobe` checks that);
 - protocols (:data:`PROTOCOLS`): ``corrected`` is the family's defaults; every other protocol
   is a :class:`ProtocolLayer` in ``protocols``, layers over the training config (all
   profiles, then per profile) and over each pipeline's options (``official``: what the

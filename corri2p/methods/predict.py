@@ -42,7 +42,7 @@ from omegaconf import DictConfig
 from torch.utils._python_dispatch import TorchDispatchMode
 from tqdm import tqdm
 
-from ..data.pairs import PairDataset, pick_points
+from ..data.pairs import PairDataset, PairFile, pick_points
 from ..errors import Corri2pError, InputError
 from ..eval.predictions import test_set_fingerprint, write_predictions
 from ..filehash import record_checksum
@@ -320,8 +320,6 @@ def predict_group(tasks: list[PredictTask], test_file: str | Path, device: str =
     writes for its method alone (timings aside; a method's ``time_net_s`` is the forward time
     of its networks). Returns the predictions files, in the order of ``tasks``; a method
     that fails fails them all (its error names the method and pair), and none is written."""
-    from ..data.pairs import PairFile
-
     dev = torch.device(device)
     nets: _Nets = {}
     views: dict[tuple, _View] = {}
@@ -374,7 +372,7 @@ def _plan_task(t: PredictTask, test_file: str | Path, dev: torch.device, seed: i
                        t.method.family.pipeline(t.method.pipeline).run)
 
 
-def _load_pair(v: _View, i: int, pf: Any, dev: torch.device, seed: int,
+def _load_pair(v: _View, i: int, pf: PairFile, dev: torch.device, seed: int,
                test_file: str | Path) -> None:
     """Make pair ``i`` the view's current pair: its item, batch, kept points and their
     nearest seen point."""
@@ -480,7 +478,7 @@ def _write(plan: _MethodPlan, views: dict, stats: dict, test_file: str | Path, t
     method = t.method
     if len(plan.strides) > 1:
         raise Corri2pError(f"method {method.name}: its pipeline gave grid strides "
-                           f"{sorted(plan['strides'])}; one file has one grid")
+                           f"{sorted(plan.strides)}; one file has one grid")
     st: dict[str, float] = {}
     for key in plan.keys.values():  # the method's networks' statistics, summed
         for k, x in stats.get((key, plan.view), {}).items():
