@@ -184,8 +184,9 @@ def run_folder(parent: Path, name: str, key: str) -> Path:
 def reusable_model(run: NetworkRun, memo: Path | None) -> bool:
     """Whether the cached ``run`` can be used as it is: its ``model.pt`` matches its checksum
     record (a run from before the records is adopted if it loads as a safe checkpoint) and
-    the code here reproduces its recorded behaviour (a run without a record gets one now). A
-    run that cannot be used is removed, so that it is trained again."""
+    the code here reproduces its recorded behaviour (a run without a readable record gets one
+    now if this very code trained it: killed while probing). A damaged run is removed; one
+    whose behaviour moved is moved to ``networks/.stale/``; either is trained again."""
     from ..train.checkpoint import load_checkpoint
 
     model = run.folder / "model.pt"
@@ -204,9 +205,8 @@ def reusable_model(run: NetworkRun, memo: Path | None) -> bool:
     damaged = not ok
     if ok:
         code = NetworkCode.of(run.method)
-        record_path = run.folder / "behaviour.json"
-        if record_path.is_file():
-            record = json.loads(record_path.read_text())
+        record = _behaviour(run.folder)
+        if record is not None:
             moved = reproduces(record, model, train_identity(run.tconf), code, memo, run.label)
             ok, why = not moved, "; ".join(moved)
         elif _trained_by(run.folder) == code.digest:  # killed while recording its probes
@@ -224,6 +224,15 @@ def reusable_model(run: NetworkRun, memo: Path | None) -> bool:
         stale.parent.mkdir(parents=True, exist_ok=True)
         run.folder.rename(stale)
     return bool(ok)
+
+
+def _behaviour(run_dir: Path) -> dict[str, Any] | None:
+    """The run's ``behaviour.json`` (None when it has none or it cannot be read)."""
+    try:
+        record = json.loads((run_dir / "behaviour.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return record if isinstance(record, dict) else None
 
 
 def _trained_by(run_dir: Path) -> str:
