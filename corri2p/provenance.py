@@ -25,7 +25,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from .conf import build_conf
 
-__all__ = ["Layer", "merge_layers", "layer_dict", "explain_key", "leaf_keys",
+__all__ = ["Layer", "merge_layers", "layer_dict", "plain", "explain_key", "leaf_keys",
            "format_explanation", "source_of", "relative_source"]
 
 _ROOT = Path(__file__).resolve().parents[1]
@@ -61,16 +61,17 @@ def layer_dict(layer: Layer) -> dict[str, Any]:
         values = OmegaConf.structured(values)
     if isinstance(values, (DictConfig, ListConfig)):
         return OmegaConf.to_container(values, resolve=True)  # type: ignore[return-value]
-    return _plain(values)
+    return plain(values)
 
 
-def _plain(x: Any) -> Any:
+def plain(x: Any) -> Any:
+    """``x`` as plain JSON-able data (DictConfig nodes, mappings and sequences included)."""
     if isinstance(x, (DictConfig, ListConfig)):
         return OmegaConf.to_container(x, resolve=True)
     if isinstance(x, Mapping):
-        return {str(k): _plain(v) for k, v in x.items()}
+        return {str(k): plain(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
+        return [plain(v) for v in x]
     return x
 
 

@@ -33,5 +33,14 @@ def outputs_dir() -> Path:
     return home() / "outputs"
 
 
+def cwd_relative(path: str | Path) -> str:
+    """``path`` relative to the working directory when below it (for committed outputs), else
+    as given."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
 def leaderboards_dir() -> Path:
     return home() / "leaderboards"

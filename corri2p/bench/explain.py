@@ -38,7 +38,8 @@ from .harness import (
     plan_benchmark,
     prepared_folder,
 )
-from .netzoo import zoo_layer, zoo_root, zoo_spec
+from .netcache import zoo_train_layer
+from .netzoo import zoo_root, zoo_spec
 
 __all__ = ["explain"]
 
@@ -108,10 +109,9 @@ def _explain_net(conf: DictConfig, layers: Sequence[Layer], network: str, key: s
         top = list(net_layers)
         zlayer: dict[str, Any] = {}
         if spec is not None:
-            zlayer = zoo_layer(spec, conf.dataset, conf.profile, network, protocol)
-            where = f"{conf.dataset}.{conf.profile}.{network}@{protocol}"
-            top.insert(0, Layer(f"zoo {where}",
-                                relative_source(zoo_root(conf.zoo) / "zoo.yaml"), zlayer))
+            zoo = zoo_train_layer(spec, conf, network, protocol)
+            zlayer = zoo.values
+            top.insert(0, zoo)
         tlayers = network_train_layers(m, conf.profile, data, top, role)
         tconf = merge_train_layers(tlayers)
         run_layer = conf_to_dict(OmegaConf.merge(zlayer, dict(conf.net).get(network) or {}))

@@ -41,7 +41,7 @@ from ..conf import at_least, check_bounds, conf_to_dict
 from ..errors import ConfigError, Corri2pError
 from ..logs import get_logger
 from ..provenance import Layer, merge_layers, relative_source, source_of
-from ..settings import leaderboards_dir, outputs_dir, prepared_dir, raw_dir
+from ..settings import cwd_relative, leaderboards_dir, outputs_dir, prepared_dir, raw_dir
 from ..train import PROFILES
 from .merge import first_pair_ids, kept_timings, log_run, merge_runs, other_rows
 from .methodruns import MethodRun, method_run, predict_missing, score_run
@@ -232,14 +232,6 @@ def skipped_frames(data: Path) -> list[dict[str, str]]:
     """The frames the prep of ``data`` skipped (file and reason), from its manifest."""
     manifest = data / "manifest.json"
     return json.loads(manifest.read_text()).get("skipped", []) if manifest.is_file() else []
-
-
-def _relative(path: Path) -> str:
-    """``path`` relative to the working directory when below it (for committed outputs)."""
-    try:
-        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
-    except ValueError:
-        return str(path)
 
 
 def _raw_present(raw: Path) -> bool:
@@ -452,7 +444,7 @@ def score_runs(ws: Workspace, runs: list[MethodRun], bar: tqdm) -> list[Entry]:
     for run in runs:
         bar.set_description(f"score {run.method.name}")
         entries.append(score_run(run, ws.conf, ws.data, ws.test_file, ws.test_set, first_ids,
-                                 _relative))
+                                 cwd_relative))
         bar.update(1)
     return entries
 
@@ -478,7 +470,7 @@ def write_results(ws: Workspace, plan: Plan, networks: dict[tuple[str, str], Net
     run = _run_record(ws, plan, networks)
     write_run(lb, merge_runs(read_run(lb), run, [e for e in merged if e.name in ws.others]))
     seconds_taken = round(time.perf_counter() - ws.t0, 1)
-    log_run(ws.out_root, {"leaderboards": _relative(lb), "methods": run["methods"],
+    log_run(ws.out_root, {"leaderboards": cwd_relative(lb), "methods": run["methods"],
                           "seconds": seconds_taken, "test_set": ws.test_set})
     log.info("benchmark: %d rows in %s s%s", len(entries), seconds_taken,
              f"; kept {len(ws.others)} other rows in {lb}" if ws.others else "")
@@ -499,11 +491,11 @@ def _run_record(ws: Workspace, plan: Plan, networks: dict[tuple[str, str], Netwo
         "protocols": list(conf.protocols),
         "max_test_pairs": int(conf.max_test_pairs),  # 0: every pair; else the first n
         "protocol": protocol_of(ws.test_file, conf.dataset, conf.profile),
-        "data": _relative(ws.data), "test_file": _relative(ws.test_file),
+        "data": cwd_relative(ws.data), "test_file": cwd_relative(ws.test_file),
         "test_set": ws.test_set,
         "network_train_seconds": {n.folder.name: train_seconds(n.folder) for n in runs},
         "networks": conf.networks,
-        "networks_from_zoo": sorted(_relative(n.folder) for n in runs if n.from_zoo),
+        "networks_from_zoo": sorted(cwd_relative(n.folder) for n in runs if n.from_zoo),
         # what differs from the profile, for the networks and methods this run used
         "net_overrides": {k: v for k, v in conf_to_dict(conf.net).items() if k in used},
         "method_overrides": {k: v for k, v in conf_to_dict(conf.method).items()

@@ -23,7 +23,8 @@ from ..conf import conf_hash
 from ..errors import InputError
 from ..filehash import checksum_matches, record_checksum
 from ..logs import get_logger
-from ..provenance import Layer
+from ..provenance import Layer, relative_source
+from ..settings import cwd_relative
 from ..train import train_identity
 from .netzoo import (
     NetworkCode,
@@ -42,7 +43,8 @@ if TYPE_CHECKING:
     from ..methods.config import Method
     from ..methods.family import Family
 
-__all__ = ["NetworkRun", "TrainJob", "NetworkSource", "zoo_train_conf", "resolve_network",
+__all__ = ["NetworkRun", "TrainJob", "NetworkSource", "zoo_train_conf", "zoo_train_layer",
+           "resolve_network",
            "reusable_model", "resumable", "run_folder", "train_job", "train_seconds",
            "train_steps", "write_behaviour"]
 
@@ -116,15 +118,8 @@ class NetworkSource:
             return
         self.said.add(run.label)
         then = ("training it here at the bench's budget" if run.train else
-                f"using the network trained here before ({_relative(run.folder)})")
+                f"using the network trained here before ({cwd_relative(run.folder)})")
         log.info("zoo: %s: %s; %s", run.label, self.why[run.label], then)
-
-
-def _relative(path: Path) -> str:
-    try:
-        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
-    except ValueError:
-        return str(path)
 
 
 def zoo_train_conf(spec: dict[str, Any], conf: DictConfig, m: Method, role: str, data: str,
@@ -135,11 +130,19 @@ def zoo_train_conf(spec: dict[str, Any], conf: DictConfig, m: Method, role: str,
     from ..methods import network_train_conf
 
     name = m.network_name(role)
-    zlayer = zoo_layer(spec, conf.dataset, conf.profile, name, m.protocol)
-    layers = [Layer(f"zoo {name}@{m.protocol}", "zoo/zoo.yaml", zlayer)] if zlayer else []
+    layers = [zoo_train_layer(spec, conf, name, m.protocol)]
     if layer:
         layers.append(Layer(f"net.{name}", "command line / bench preset", layer))
     return network_train_conf(m, conf.profile, data, layers, role)
+
+
+def zoo_train_layer(spec: dict[str, Any], conf: DictConfig, network: str, protocol: str
+                    ) -> Layer:
+    """The zoo's layer over the training config of ``network@protocol`` in the run ``conf``
+    (its values ``{}`` where ``zoo.yaml`` names none)."""
+    return Layer(f"zoo {conf.dataset}.{conf.profile}.{network}@{protocol}",
+                 relative_source(zoo_root(conf.zoo) / "zoo.yaml"),
+                 zoo_layer(spec, conf.dataset, conf.profile, network, protocol))
 
 
 def resolve_network(m: Method, role: str, conf: DictConfig, data: Path, fingerprint: str,

@@ -24,9 +24,15 @@ from ..errors import Corri2pError
 from ..logs import get_logger
 from ..settings import outputs_dir
 from ..train import train_identity
-from .netcache import NetworkRun, reusable_model, run_folder, train_job, train_job_of
-from .netcache import train_seconds as _train_seconds
-from .netcache import train_steps as _train_steps
+from .netcache import (
+    NetworkRun,
+    reusable_model,
+    run_folder,
+    train_job,
+    train_job_of,
+    train_seconds,
+    train_steps,
+)
 from .netzoo import (
     ENTRY_FORMAT,
     PACKAGE,
@@ -155,7 +161,7 @@ def build_zoo(root: Path | str = "", datasets: Sequence[str] = (), jobs: int = 2
     bar.close()
     for item, net, _ in todo:
         run_dir = net.folder
-        steps = _train_steps(item.tconf, run_dir, item.data)
+        steps = train_steps(item.tconf, run_dir, item.data)
         if not steps:
             raise Corri2pError(f"{run_dir}: its training log or {item.tconf.train_file} cannot "
                                "be read, so its steps are unknown; not exported")
@@ -166,7 +172,7 @@ def build_zoo(root: Path | str = "", datasets: Sequence[str] = (), jobs: int = 2
                              fingerprint=item.fingerprint,
                              behaviour=json.loads((run_dir / "behaviour.json").read_text()),
                              steps=steps,
-                             train_seconds=_train_seconds(run_dir), command=_command(item))
+                             train_seconds=train_seconds(run_dir), command=_command(item))
         current[_slot(item)] = entry.path
         lines.append(f"{item.label}: exported {entry.path} ({entry.meta['steps']} steps)")
     return lines + _prune(root, current)
@@ -278,8 +284,6 @@ def migrate_zoo(root: Path | str = "", overrides: Sequence[str] = (),
         if not str(meta["data_fingerprint"]).startswith(sums["train.h5"]):
             raise Corri2pError(f"{e.path}: trained on another train.h5 than {data[ds]}'s "
                                "(on another CPU class? docs/REPRODUCIBILITY.md)")
-        from omegaconf import OmegaConf
-
         from .netprobe import compare, probe_network
 
         probes = probe_network(e.model, OmegaConf.create(meta["config"]), code.family)

@@ -52,7 +52,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from omegaconf import DictConfig, ListConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf
 
 from ..catalog import (
     _UNIONS,
@@ -74,7 +74,7 @@ from ..catalog import (
 from ..conf import above, at_least, between, build_conf, check_bounds
 from ..errors import ConfigError, Corri2pError
 from ..logs import get_logger
-from ..provenance import Layer, relative_source, source_of
+from ..provenance import Layer, plain, relative_source, source_of
 from .family import DEFAULT_PROTOCOL, PROTOCOLS, Family
 
 __all__ = ["GROUPS", "PROFILES", "SLOW_GROUP", "ENV", "ProtocolConf", "ListedConfig",
@@ -367,7 +367,7 @@ def network_train_conf(method: Method, profile: str, data_dir: str = "",
     strings, a nested dict, or named :class:`Layer` s (a bench's zoo and ``net.<name>``)."""
     layers, strings = _method_train_layers(method, profile, data_dir, overrides, role)
     key = json.dumps([method.family.name, method.family_path, profile,
-                      [_plain(layer.values) for layer in layers], strings], sort_keys=True,
+                      [plain(layer.values) for layer in layers], strings], sort_keys=True,
                      default=str)
     if key not in _TRAIN_CONFS:
         where = _train_where(method, role)
@@ -479,17 +479,6 @@ TRAIN_BOUNDS = {
 # that shares a network, the zoo's lookup, the checks of load_method). The configs are
 # read-only, so sharing one is safe.
 _TRAIN_CONFS: dict[str, DictConfig] = {}
-
-
-def _plain(x: Any) -> Any:
-    """Layers as plain JSON-able data (DictConfig nodes included), for a cache key."""
-    if isinstance(x, (DictConfig, ListConfig)):
-        return OmegaConf.to_container(x, resolve=True)
-    if isinstance(x, Mapping):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
-    return x
 
 
 def data_image_hw(data_dir: str | Path) -> tuple[int, int] | None:
