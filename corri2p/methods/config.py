@@ -82,7 +82,7 @@ __all__ = ["GROUPS", "PROFILES", "SLOW_GROUP", "ENV", "ProtocolConf", "ListedCon
            "method_configs_dir", "method_dirs", "load_family", "load_method", "load_methods",
            "select",
            "describe_methods", "read_configs", "network_train_conf", "network_train_layers",
-           "explain_train_key", "data_image_hw"]
+           "explain_train_key", "data_image_hw", "data_kind"]
 
 BUILTIN_FAMILIES = ("corri2p", "deepi2p")
 
@@ -435,9 +435,13 @@ def _method_train_layers(method: Method, profile: str, data_dir: str, overrides:
     fam, here, p = _family_file(method), relative_source(method.path), method.protocol
     layers = [Layer(f"Family.protocols.{p}.train", fam, dict(proto.train)),
               Layer(f"Family.protocols.{p}.profiles.{profile}", fam,
-                    dict(proto.profiles.get(profile) or {})),
-              Layer(f"{role}.train", here, dict(net.train or {})),
-              Layer(f"{role}.profiles.{profile}", here, dict(net.profiles.get(profile) or {}))]
+                    dict(proto.profiles.get(profile) or {}))]
+    kind = data_kind(data_dir) if data_dir and proto.datasets else None
+    if kind is not None:
+        layers.append(Layer(f"Family.protocols.{p}.datasets.{kind}.{profile}", fam,
+                            dict((proto.datasets.get(kind) or {}).get(profile) or {})))
+    layers += [Layer(f"{role}.train", here, dict(net.train or {})),
+               Layer(f"{role}.profiles.{profile}", here, dict(net.profiles.get(profile) or {}))]
     pconf = method._protocol_conf()
     if pconf is not None and role == "network":
         layers += [Layer(f"by_protocol.{p}.network.train", here,
@@ -479,6 +483,21 @@ TRAIN_BOUNDS = {
 # that shares a network, the zoo's lookup, the checks of load_method). The configs are
 # read-only, so sharing one is safe.
 _TRAIN_CONFS: dict[str, DictConfig] = {}
+
+
+def data_kind(data_dir: str | Path) -> str | None:
+    """The kind of a prepared folder's data, ``kitti`` or ``nuscenes`` (the prep preset's
+    ``dataset`` recorded in its files), None where its files do not say."""
+    from ..data.pairs import PairFile
+
+    for name in ("train.h5", "test.h5"):
+        path = Path(data_dir) / name
+        if path.is_file():
+            with PairFile(path) as f:
+                params = f.attrs.get("preset_params")
+            kind = params.get("dataset") if isinstance(params, dict) else None
+            return str(kind) if kind else None
+    return None
 
 
 def data_image_hw(data_dir: str | Path) -> tuple[int, int] | None:

@@ -228,13 +228,22 @@ CPU_MODEL = {"image_hw": [80, 256],
 # The official CorrI2P code wherever it changes numbers (docs/METHODS.md "Two protocols"; the
 # network keys: corri2p.models.conf.ModelConf): cell-corner labels and pose with K / 4, a fresh
 # point subset on every read, He-normal point layers, no bias in the heads' last convolutions, the
-# /2 skip resized by nearest neighbour, lr x0.25 after every 5th epoch with 6 epochs at 1e-3
-# first, batch 20 (paper profile), the solver's success flag ignored.
+# /2 skip resized by nearest neighbour, no bias on the point-to-image attention logits, cluster
+# means sum / (count + 1e-5) (an empty cluster at 0), no epsilon in the interpolation weights,
+# lr x0.25 after every 5th epoch with 6 epochs at 1e-3 first, batch 20 (paper profile), the
+# solver's success flag ignored. Nodes and k as the official code runs: 256 + 256 nodes (its
+# KITTI loader hard-codes 256, and the 128 of its options.py crash against them) with the k 16
+# of its KITTI options.py, and its nuScenes options' 256 / 256 / 32 (today's setting); at cpu
+# k is halved as the cpu profile halves the paper's 32.
+OFFICIAL_MODEL = {"point_init": "he_normal", "head_bias": False, "skip_mode": "nearest",
+                  "attention_bias": False, "cluster_mean": "official", "interp_eps": 0.0}
 OFFICIAL = ProtocolLayer(
-    train={"model": {"point_init": "he_normal", "head_bias": False, "skip_mode": "nearest"},
+    train={"model": OFFICIAL_MODEL,
            "loss": {"cell_convention": "corner"}, "lr_schedule": "official",
            "point_subset": "per_read"},
     profiles={"paper": {"batch_size": 20}},
+    datasets={"kitti": {"paper": {"model": {"point_encoder": {"k_ab": 16}}},
+                        "cpu": {"model": {"point_encoder": {"k_ab": 8}}}}},
     options={"correspondence": {"cell_convention": "corner", "failure": "official"}},
     doc="the official CorrI2P code",
 )

@@ -255,9 +255,12 @@ def _validate(model: torch.nn.Module, loader: Any, device: torch.device, conf: A
 # (736 -> 256 -> 256 -> 2 + grid classes, dropout 0.5), batch 8 at the paper profile; at cpu
 # the same scaled as the cpu profile scales CorrI2P (points / 5, nodes and widths / 4).
 # Cell corners with K / s, a fresh point subset per read, He-normal point layers, the official
-# lr rule (x gamma after every step-th epoch), the identity for a rejected Grid Cls. pose.
+# lr rule (x gamma after every step-th epoch), the identity for a rejected Grid Cls. pose, the
+# official SO-Net arithmetic: cluster means sum / (count + 1e-5), no epsilon in the
+# interpolation weights.
 OFFICIAL = ProtocolLayer(
-    train={"model": {"point_init": "he_normal", "head_dropout": 0.5},
+    train={"model": {"point_init": "he_normal", "head_dropout": 0.5,
+                     "cluster_mean": "official", "interp_eps": 0.0},
            "loss": {"cell_convention": "corner"}, "lr_schedule": "official",
            "point_subset": "per_read"},
     profiles={"paper": {"num_points": 20480, "batch_size": 8,

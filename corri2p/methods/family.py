@@ -54,11 +54,13 @@ class Pipeline:
 @dataclass(frozen=True)
 class ProtocolLayer:
     """What a protocol changes in a family: ``train`` (a layer over the training config at
-    every profile), ``profiles`` (per profile) and ``options`` (pipeline name -> a layer over
-    its options)."""
+    every profile), ``profiles`` (per profile), ``datasets`` (per kind of prepared data,
+    ``kitti`` or ``nuscenes``, then per profile: where the official code's settings differ
+    between its datasets) and ``options`` (pipeline name -> a layer over its options)."""
 
     train: Mapping[str, Any] = field(default_factory=dict)
     profiles: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    datasets: Mapping[str, Mapping[str, Mapping[str, Any]]] = field(default_factory=dict)
     options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     doc: str = ""
 

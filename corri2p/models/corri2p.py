@@ -26,7 +26,8 @@ def build_encoders(conf: Any) -> tuple[ResNetEncoder, SONetEncoder]:
     if ie.name != "resnet" or pe.name != "sonet":
         raise ValueError(f"unknown encoders {ie.name!r} / {pe.name!r}")
     img = ResNetEncoder(layers=list(ie.layers), width=ie.width)
-    pc = SONetEncoder(channels=tuple(pe.channels), k_ab=pe.k_ab, k_interp=pe.k_interp)
+    pc = SONetEncoder(channels=tuple(pe.channels), k_ab=pe.k_ab, k_interp=pe.k_interp,
+                      cluster_mean=network_options(conf).cluster_mean)
     return img, pc
 
 
@@ -71,7 +72,9 @@ class CorrI2P(nn.Module):
 
     Switches of the config (:class:`~corri2p.models.conf.ModelConf`): ``point_init`` (the point
     encoder, the point-side attention I2PAF and the point decoder), ``head_bias`` (the last
-    convolution of the four heads), ``skip_mode`` (the /2 image skip); ``head_hidden`` and
+    convolution of the four heads), ``skip_mode`` (the /2 image skip), ``attention_bias`` (the
+    point-to-image attention logits), ``cluster_mean`` and ``interp_eps`` (the point
+    encoder's cluster means, the decoder's interpolation); ``head_hidden`` and
     ``head_dropout`` are DeepI2P's and ignored here.
     """
 
@@ -88,10 +91,12 @@ class CorrI2P(nn.Module):
         img_ch, pc_ch = self.img_encoder.channels, self.pc_encoder.channels
         pe = conf.point_encoder
         self.fusion = CrossFusion(img_ch, pc_ch, self.image_hw, pe.num_node_a, pe.num_node_b,
-                                  mode=conf.fusion.mode, hidden=conf.fusion.hidden)
+                                  mode=conf.fusion.mode, hidden=conf.fusion.hidden,
+                                  p2i_bias=opts.attention_bias)
         fused = conf.fusion.mode != "none"
         self.img_decoder = ImageDecoder(img_ch, pc_ch, fused=fused, skip_mode=opts.skip_mode)
-        self.pc_decoder = PointDecoder(pc_ch, img_ch, fused=fused, k_interp=pe.k_interp)
+        self.pc_decoder = PointDecoder(pc_ch, img_ch, fused=fused, k_interp=pe.k_interp,
+                                       interp_eps=opts.interp_eps)
         c_img, c_pc = self.img_decoder.out_ch, self.pc_decoder.out_ch
         hb = opts.head_bias
         self.img_feat_head = FeatureHead(c_img, conf.feature_dim, spatial=True, bias=hb)

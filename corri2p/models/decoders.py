@@ -71,7 +71,8 @@ class PointDecoder(nn.Module):
 
     node_b: ``PN([F_b, g_P, F_WI^32, g_I]) -> (2Cg, Cg, Cg)``; node_a: ``PN([F_a,
     interp_b->a, F_WI^16]) -> (Cg, 2Ca, 2Ca)``; each point: ``PN([interp_a->p, interp_b->p,
-    first, second]) -> (4Ca, 4Ca, 2Ca)``. Interpolation over the ``k_interp`` nearest nodes.
+    first, second]) -> (4Ca, 4Ca, 2Ca)``. Interpolation over the ``k_interp`` nearest nodes,
+    ``interp_eps`` added to their distance sum (:func:`~.pointnet.ops.interpolate_features`).
 
     Args:
         pc_ch: point encoder channels; img_ch: image encoder channels.
@@ -85,9 +86,10 @@ class PointDecoder(nn.Module):
     """
 
     def __init__(self, pc_ch: dict, img_ch: dict, fused: bool = True, k_interp: int = 3,
-                 point_pn: bool = True):
+                 point_pn: bool = True, interp_eps: float = 1e-8):
         super().__init__()
         self.fused = fused
+        self.interp_eps = float(interp_eps)
         self.k_interp = int(k_interp)
         ca, cb, cg = pc_ch["node_a"], pc_ch["node_b"], pc_ch["global"]
         img_b = img_ch["s32"] + img_ch["global"] if fused else 0
@@ -109,14 +111,15 @@ class PointDecoder(nn.Module):
 
         k = min(self.k_interp, Mb)
         _, ab_idx = knn(node_a, node_b, k)
-        parts = [pc["node_a_feat"], interpolate_features(node_a, node_b, up_b, ab_idx)]
+        eps = self.interp_eps
+        parts = [pc["node_a_feat"], interpolate_features(node_a, node_b, up_b, ab_idx, eps)]
         if self.fused:
             parts.append(to_points["node_a"])
         up_a = self.node_a_pn(torch.cat(parts, dim=1))  # (B, 2Ca, Ma)
 
         _, pb_idx = knn(points, node_b, k)
         pa_idx = pc["point_knn_a"][..., :k]
-        feats = torch.cat((interpolate_features(points, node_a, up_a, pa_idx),
-                           interpolate_features(points, node_b, up_b, pb_idx),
+        feats = torch.cat((interpolate_features(points, node_a, up_a, pa_idx, eps),
+                           interpolate_features(points, node_b, up_b, pb_idx, eps),
                            pc["first"], pc["second"]), dim=1)
         return feats if self.point_pn is None else self.point_pn(feats)

@@ -53,8 +53,10 @@ class DeepI2P(nn.Module):
 
     Switches of the config (:class:`~corri2p.models.conf.ModelConf`): ``head_hidden`` /
     ``head_dropout`` (the heads, see the module doc), ``point_init`` (every point layer: the
-    encoder, I2PAF, the decoder and the heads, all ``layers_pc`` PointNets in DeepI2P);
-    ``head_bias`` and ``skip_mode`` are CorrI2P's and ignored here.
+    encoder, I2PAF, the decoder and the heads, all ``layers_pc`` PointNets in DeepI2P),
+    ``cluster_mean`` and ``interp_eps`` (the encoder's cluster means, the decoder's
+    interpolation); ``head_bias``, ``skip_mode`` and ``attention_bias`` are CorrI2P's and
+    ignored here (DeepI2P has no point-to-image attention).
     """
 
     def __init__(self, conf: Any):
@@ -79,7 +81,7 @@ class DeepI2P(nn.Module):
         pe = conf.point_encoder
         shared = bool(opts.head_hidden)
         self.pc_decoder = PointDecoder(pc_ch, img_ch, fused=True, k_interp=pe.k_interp,
-                                       point_pn=not shared)
+                                       point_pn=not shared, interp_eps=opts.interp_eps)
         c = self.pc_decoder.out_ch
         cells = self.grid_hw[0] * self.grid_hw[1]
         if shared:

@@ -34,12 +34,14 @@ class AttentionFusion(nn.Module):
         hidden: hidden widths of the logit MLP; num_keys: L.
         spatial: queries are an image map (B, C, H, W) (else points (B, C, M)).
         mode: ``softmax`` or ``mean``.
+        last_bias: whether the logit MLP's last convolution has a bias (the official CorrI2P
+            point-to-image attention has none).
     Forward:
         query (B, Cq, *Q), other_global (B, Cg), values (B, Cv, L) -> (B, Cv, *Q).
     """
 
     def __init__(self, query_ch: int, global_ch: int, hidden: list[int], num_keys: int,
-                 spatial: bool, mode: str = "softmax"):
+                 spatial: bool, mode: str = "softmax", last_bias: bool = True):
         super().__init__()
         if mode not in ("softmax", "mean"):
             raise ValueError(f"attention mode must be softmax or mean, got {mode!r}")
@@ -47,7 +49,8 @@ class AttentionFusion(nn.Module):
         self.num_keys = int(num_keys)
         self.spatial = spatial
         mlp = mlp2d if spatial else mlp1d
-        self.logits = mlp(query_ch + global_ch, list(hidden) + [self.num_keys], last_act=False)
+        self.logits = mlp(query_ch + global_ch, list(hidden) + [self.num_keys], last_act=False,
+                          last_bias=last_bias)
 
     def weights(self, query: torch.Tensor, other_global: torch.Tensor) -> torch.Tensor:
         """Attention weights (B, L, *Q)."""
@@ -92,17 +95,18 @@ class P2IAF(nn.Module):
     """Point-to-image attention: each /32 cell attends over node_b, each /16 cell over node_a.
 
     Forward: image-encoder dict, point-encoder dict -> ``{"s32": (B, Cb, H/32, W/32),
-    "s16": (B, Ca, H/16, W/16)}`` weighted point features.
+    "s16": (B, Ca, H/16, W/16)}`` weighted point features. ``logit_bias``: whether the logit
+    MLPs' last convolutions have a bias (official CorrI2P: none).
     """
 
     def __init__(self, img_ch: dict, pc_ch: dict, num_node_b: int, num_node_a: int,
-                 mode: str = "softmax"):
+                 mode: str = "softmax", logit_bias: bool = True):
         super().__init__()
         c32, c16 = img_ch["s32"], img_ch["s16"]
         self.att_32 = AttentionFusion(c32, pc_ch["global"], [c32, c32], num_node_b,
-                                      spatial=True, mode=mode)
+                                      spatial=True, mode=mode, last_bias=logit_bias)
         self.att_16 = AttentionFusion(c16, pc_ch["global"], [c16, c16], num_node_a,
-                                      spatial=True, mode=mode)
+                                      spatial=True, mode=mode, last_bias=logit_bias)
 
     def forward(self, img: dict, pc: dict) -> dict[str, torch.Tensor]:
         return {
@@ -113,13 +117,15 @@ class P2IAF(nn.Module):
 
 class CrossFusion(nn.Module):
     """Both directions; with ``mode="none"`` it holds no parameters and returns Nones.
+    ``p2i_bias``: :class:`P2IAF`'s ``logit_bias``.
 
     Forward: image dict, point dict -> ``(to_points, to_image)``, the outputs of
     :class:`I2PAF` and :class:`P2IAF` (or ``(None, None)``).
     """
 
     def __init__(self, img_ch: dict, pc_ch: dict, image_hw: tuple[int, int], num_node_a: int,
-                 num_node_b: int, mode: str = "softmax", hidden: int = 256):
+                 num_node_b: int, mode: str = "softmax", hidden: int = 256,
+                 p2i_bias: bool = True):
         super().__init__()
         if mode not in FUSION_MODES:
             raise ValueError(f"fusion mode must be one of {FUSION_MODES}, got {mode!r}")
@@ -131,7 +137,8 @@ class CrossFusion(nn.Module):
             cells32 = encoder_grid(H, 32) * encoder_grid(W, 32)
             cells16 = encoder_grid(H, 16) * encoder_grid(W, 16)
             self.i2p = I2PAF(pc_ch, img_ch, cells32, cells16, hidden=hidden, mode=mode)
-            self.p2i = P2IAF(img_ch, pc_ch, num_node_b, num_node_a, mode=mode)
+            self.p2i = P2IAF(img_ch, pc_ch, num_node_b, num_node_a, mode=mode,
+                             logit_bias=p2i_bias)
 
     def forward(self, img: dict, pc: dict) -> tuple[dict | None, dict | None]:
         if self.mode == "none":

@@ -40,7 +40,7 @@ from ..errors import Corri2pError
 from ..filehash import record_checksum
 from ..geometry import pair_seed
 from ..logs import get_logger
-from ..models.conf import check_choice
+from ..models.conf import NEUTRAL_KEYS, check_choice
 from ..settings import outputs_dir
 from .augment import color_jitter
 from .checkpoint import atomic_save, load_checkpoint, rng_state, set_rng_state, state_digest
@@ -59,11 +59,28 @@ log = get_logger(__name__)
 def train_identity(conf: DictConfig) -> dict:
     """What a training run is: its config without where it runs and writes (device, folder,
     progress, workers, threads; a run resumed on another device continues the same run) and
-    the data folder's path (the data's content is keyed separately by whoever caches runs)."""
+    the data folder's path (the data's content is keyed separately by whoever caches runs).
+    A switch added after networks were trained is left out while it has the value that keeps
+    the earlier network (:data:`corri2p.models.conf.NEUTRAL_KEYS`), so that adding it keeps
+    their keys."""
     d = conf_to_dict(conf)
     for k in _RUN_KEYS:
         d.pop(k, None)
+    for dotted, neutral in NEUTRAL_KEYS.items():
+        *parents, leaf = dotted.split(".")
+        node: Any = d
+        for part in parents:
+            node = node.get(part) if isinstance(node, dict) else None
+        if isinstance(node, dict) and leaf in node and _same_value(node[leaf], neutral):
+            del node[leaf]
     return d
+
+
+def _same_value(value: Any, neutral: Any) -> bool:
+    """``value`` is ``neutral`` (a bool only equals a bool; 1e-8 equals 1e-8 as a float)."""
+    if isinstance(neutral, bool) or isinstance(value, bool):
+        return type(value) is type(neutral) and value == neutral
+    return value == neutral
 
 
 def run_folder(conf: DictConfig) -> Path:

@@ -8,6 +8,7 @@ from .ops import (
     sample_nodes,
     segment_max,
     segment_mean,
+    segment_sum,
 )
 from .sonet import SONetEncoder
 
@@ -20,4 +21,5 @@ __all__ = [
     "sample_nodes",
     "segment_max",
     "segment_mean",
+    "segment_sum",
 ]

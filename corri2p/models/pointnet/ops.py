@@ -16,6 +16,7 @@ __all__ = [
     "knn",
     "gather_features",
     "segment_max",
+    "segment_sum",
     "segment_mean",
     "interpolate_features",
 ]
@@ -109,33 +110,45 @@ def segment_max(features: torch.Tensor, segment: torch.Tensor, num_segments: int
     return out.scatter_reduce(2, index, features, reduce="amax", include_self=False)
 
 
-def segment_mean(
+def segment_sum(
     values: torch.Tensor, segment: torch.Tensor, num_segments: int
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Per-cluster mean of (B, N, D) values -> ((B, S, D) means, (B, S) counts); the mean of an
-    empty cluster is 0."""
+    """Per-cluster sum of (B, N, D) values -> ((B, S, D) sums, (B, S) counts, in the values'
+    dtype); an empty cluster sums to 0."""
     B, N, D = values.shape
     sums = values.new_zeros(B, num_segments, D).scatter_add(
         1, segment[..., None].expand(B, N, D), values)
     counts = values.new_zeros(B, num_segments).scatter_add(1, segment, values.new_ones(B, N))
+    return sums, counts
+
+
+def segment_mean(
+    values: torch.Tensor, segment: torch.Tensor, num_segments: int
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-cluster mean ``sum / max(count, 1)`` of (B, N, D) values -> ((B, S, D) means,
+    (B, S) counts); the mean of an empty cluster is 0."""
+    sums, counts = segment_sum(values, segment, num_segments)
     return sums / counts.clamp(min=1)[..., None], counts
 
 
 def interpolate_features(
-    query: torch.Tensor, ref: torch.Tensor, ref_features: torch.Tensor, idx: torch.Tensor
+    query: torch.Tensor, ref: torch.Tensor, ref_features: torch.Tensor, idx: torch.Tensor,
+    eps: float = 1e-8
 ) -> torch.Tensor:
     """kNN interpolation of node features onto query points (official CorrI2P weights).
 
-    ``f(q) = sum_j w_j F[idx_j]`` with ``w_j = 1 - d_j / sum_l d_l`` over the k neighbours
-    (as the official code; the weights sum to k - 1).
+    ``f(q) = sum_j w_j F[idx_j]`` with ``w_j = 1 - d_j / (sum_l d_l + eps)`` over the k
+    neighbours (the official code: ``eps = 0``; the weights sum to k - 1).
 
     Args:
-        query: (B, N, 3); ref: (B, M, 3); ref_features: (B, C, M); idx: (B, N, k) into ref.
+        query: (B, N, 3); ref: (B, M, 3); ref_features: (B, C, M); idx: (B, N, k) into ref;
+        eps: added to the distance sum (0: a query on all k neighbours gives NaN, as the
+            official code).
     Returns:
         (B, C, N).
     """
     B, N, k = idx.shape
     nb = torch.gather(ref, 1, idx.reshape(B, N * k, 1).expand(B, N * k, 3)).reshape(B, N, k, 3)
     d = (query[:, :, None, :] - nb).norm(dim=-1)
-    w = 1.0 - d / (d.sum(dim=-1, keepdim=True) + 1e-8)
+    w = 1.0 - d / (d.sum(dim=-1, keepdim=True) + eps)
     return (gather_features(ref_features, idx) * w[:, None]).sum(dim=-1)

@@ -11,7 +11,7 @@ import torch
 from torch import nn
 
 from ..layers import mlp1d, mlp2d
-from .ops import gather_features, knn, segment_max, segment_mean
+from .ops import gather_features, knn, segment_max, segment_mean, segment_sum
 
 __all__ = ["SONetEncoder"]
 
@@ -31,6 +31,8 @@ class SONetEncoder(nn.Module):
         channels: (Ca, Cb, Cg), official (64, 256, 512).
         k_ab: neighbours of a node_b among the node_a clusters (paper: 32).
         k_interp: nearest node_a kept per point (for the decoder's interpolation; official 3).
+        cluster_mean: ``clamped`` (``sum / max(count, 1)``, an empty cluster at its node) or
+            ``official`` (``sum / (count + 1e-5)``, an empty cluster at 0; the official code).
     Forward:
         points (B, N, 3), intensity (B, N), normals (B, N, 3), node_a (B, Ma, 3), node_b
         (B, Mb, 3) -> dict: ``point_knn_a`` (B, N, k_interp) nearest node_a of each point,
@@ -40,8 +42,11 @@ class SONetEncoder(nn.Module):
     """
 
     def __init__(self, channels: tuple[int, int, int] = (64, 256, 512), k_ab: int = 32,
-                 k_interp: int = 3):
+                 k_interp: int = 3, cluster_mean: str = "clamped"):
         super().__init__()
+        if cluster_mean not in ("clamped", "official"):
+            raise ValueError(f"cluster_mean must be clamped or official, got {cluster_mean!r}")
+        self.cluster_mean = cluster_mean
         ca, cb, cg = (int(c) for c in channels)
         if ca % 2:
             raise ValueError(f"Ca must be even, got {ca}")
@@ -67,9 +72,12 @@ class SONetEncoder(nn.Module):
 
         _, point_knn_a = knn(points, node_a, self.k_interp)  # (B, N, k)
         owner = point_knn_a[..., 0]  # nearest node_a of each point
-        mean, counts = segment_mean(points.detach(), owner, Ma)
-        # an empty cluster keeps its node position (official: zeros)
-        cluster_mean = torch.where(counts[..., None] > 0, mean, node_a.detach())
+        if self.cluster_mean == "official":  # sum / (count + 1e-5): an empty cluster at 0
+            sums, counts = segment_sum(points.detach(), owner, Ma)
+            cluster_mean = sums / (counts[..., None] + 1e-5)
+        else:  # an empty cluster keeps its node position
+            mean, counts = segment_mean(points.detach(), owner, Ma)
+            cluster_mean = torch.where(counts[..., None] > 0, mean, node_a.detach())
         centre = torch.gather(cluster_mean, 1, owner[..., None].expand(B, N, 3))
         x = torch.cat(((points - centre).detach().transpose(1, 2), intensity[:, None],
                        normals.transpose(1, 2)), dim=1)  # (B, 7, N)
