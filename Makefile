@@ -12,7 +12,7 @@ APT_PACKAGES := libusb-1.0-0 libgomp1
 # where these cannot be installed
 BROWSER_PACKAGES := chromium chromium-driver
 
-.PHONY: all install system-deps browser-deps test test-slow bench bench-train bench-long bench-reference zoo zoo-check lint lock clean-bench help
+.PHONY: all install system-deps browser-deps test test-slow test-official bench bench-train bench-long bench-reference zoo zoo-check lint lock clean-bench help
 
 all: help
 
@@ -22,6 +22,7 @@ help:
 	@echo "make zoo     (re)build the network zoo: train what zoo/ lacks at its budget (hours; resumable)"
 	@echo "make test    install if needed, run the test suite (fast part)"
 	@echo "make test-slow  the slow checks: learning, harness end to end, reproducibility across processes"
+	@echo "make test-official  our official networks against the official modules (CORRI2P_OFFICIAL_CORRI2P / _DEEPI2P = checkouts)"
 	@echo "make bench-long  Tables I and II with 8x the training (2000 steps a network, ~50 min)"
 	@echo "make bench-reference  official DeepI2P rows with the reference solver (40 pairs, after make bench)"
 	@echo "make lint    ruff and the layer contract (import-linter)"
@@ -76,6 +77,12 @@ test: install browser-deps
 
 test-slow: install
 	$(PY) -m pytest -m slow
+
+# Parity with the official code: CORRI2P_OFFICIAL_CORRI2P and CORRI2P_OFFICIAL_DEEPI2P name
+# checkouts of rsy6318/CorrI2P and lijx10/DeepI2P (no official code is in this repository);
+# a test whose checkout is not given skips, saying why. About 4 minutes on 2 cores.
+test-official: install
+	$(PY) -m pytest -m official -rs -s tests/test_official_parity.py
 
 # The main job on the embedded synthetic data: every method on synthetic KITTI, Table I on
 # synthetic nuScenes. Each step is cached; a rerun with nothing changed takes seconds.

@@ -1,5 +1,6 @@
 """Switches towards the official CorrI2P / DeepI2P networks (``ModelConf.point_init``,
-``head_bias``, ``skip_mode``, ``head_hidden``, ``head_dropout``) and the official lr rule
+``head_bias``, ``skip_mode``, ``attention_bias``, ``cluster_mean``, ``interp_eps``,
+``head_hidden``, ``head_dropout``) and the official lr rule
 (``TrainConf.lr_schedule``); every default keeps today's network."""
 
 from __future__ import annotations
@@ -20,13 +21,14 @@ from corri2p.models import ModelConf, build_model
 from corri2p.models.conf import network_options
 from corri2p.models.decoders import ImageDecoder, PointDecoder, resize_skip
 from corri2p.models.init import fan_in, he_normal_
-from corri2p.models.pointnet import SONetEncoder
+from corri2p.models.pointnet import SONetEncoder, interpolate_features
 from corri2p.train.conf import TrainConf
 from corri2p.train.trainer import _lr_factor_of, check_lr_schedule, lr_factor, train
 
 TINY = TINY_MODEL
 DEEPI2P = {"name": "deepi2p", "stride": 32, "fusion": {"mode": "mean"}}  # 2 x 3 grid cells
 DEFAULTS = {"point_init": "default", "head_bias": True, "skip_mode": "bilinear",
+            "attention_bias": True, "cluster_mean": "clamped", "interp_eps": 1e-8,
             "head_hidden": [], "head_dropout": 0.0}
 NEW_KEYS = tuple(DEFAULTS)
 CONVS = (nn.Conv1d, nn.Conv2d)
@@ -113,7 +115,8 @@ def test_options_off_leave_every_switch_at_todays_layout():
 
 
 @pytest.mark.parametrize("key,value", [("point_init", "xavier"), ("skip_mode", "bicubic"),
-                                       ("head_dropout", 1.0), ("head_hidden", [0])])
+                                       ("head_dropout", 1.0), ("head_hidden", [0]),
+                                       ("cluster_mean", "mean"), ("interp_eps", -1.0)])
 def test_bad_values_are_refused_naming_the_valid_ones(key, value):
     conf = conf_of(DEEPI2P, {key: value})
     with pytest.raises(ValueError, match=key):
@@ -124,6 +127,12 @@ def test_bad_values_are_refused_naming_the_valid_ones(key, value):
     if key == "skip_mode":
         with pytest.raises(ValueError, match="bilinear, nearest"):
             build_model(conf_of({key: value}))
+
+
+@pytest.mark.parametrize("key", ["attention_bias", "head_bias"])
+def test_a_switch_that_is_not_a_bool_is_refused(key):
+    with pytest.raises(ValueError, match=f"{key} must be true or false"):
+        network_options({key: "yes"})
 
 
 def test_dropout_without_the_shared_classifier_is_refused():
@@ -350,3 +359,97 @@ def test_unknown_lr_schedule_fails_at_the_start():
     conf = OmegaConf.create({"family": "x", "lr_schedule": "cosine"})
     with pytest.raises(Corri2pError, match="lr_schedule"):
         train(conf, SimpleNamespace(name="x"))
+
+
+# --- attention_bias, cluster_mean, interp_eps (the official network arithmetic) --------------
+
+def test_attention_bias_false_drops_only_the_point_to_image_logit_biases():
+    with_b, without = seeded(conf_of()), seeded(conf_of({"attention_bias": False}))
+    dropped = {f"fusion.p2i.{a}.logits.{len(getattr(with_b.fusion.p2i, a).logits) - 1}.bias"
+               for a in ("att_32", "att_16")}
+    keys_b, keys = list(with_b.state_dict()), list(without.state_dict())
+    assert dropped <= set(keys_b)
+    assert keys == [k for k in keys_b if k not in dropped]
+    for a in ("att_b", "att_a"):  # the point-side attention keeps its bias (official too)
+        assert getattr(without.fusion.i2p, a).logits[-1].bias is not None
+    d, d_off = seeded(conf_of(DEEPI2P)), seeded(conf_of(DEEPI2P, {"attention_bias": False}))
+    assert_same_state(d, d_off)  # DeepI2P has no point-to-image attention: ignored
+
+
+def _encoder(cluster_mean: str) -> SONetEncoder:
+    torch.manual_seed(0)
+    return SONetEncoder(channels=(8, 16, 32), k_ab=2, k_interp=3, cluster_mean=cluster_mean)
+
+
+def test_cluster_mean_official_divides_by_count_plus_1e5_and_puts_an_empty_cluster_at_0():
+    pts = torch.tensor([[[0.0, 0, 0], [2, 0, 0], [10, 0, 0], [10, 2, 0], [10, 4, 0]]])
+    node_a = torch.tensor([[[1.0, 0, 0], [10, 2, 0], [50, 50, 50]]])  # the last: no points
+    node_b = node_a[:, :2].clone()
+    inputs = (pts, torch.zeros(1, 5), torch.zeros(1, 5, 3), node_a, node_b)
+    for dtype in (torch.float32, torch.float64):
+        args = [x.to(dtype) for x in inputs]
+        off = _encoder("official").to(dtype).eval()(*args)["cluster_mean"][0]
+        # the official arithmetic: the count is a float32 mask sum whatever the dtype
+        den = torch.tensor([2.0, 3.0, 0.0], dtype=torch.float32) + 1e-5
+        expect = torch.stack([torch.tensor([2.0, 0, 0], dtype=dtype) / den[0],
+                              torch.tensor([30.0, 6, 0], dtype=dtype) / den[1],
+                              torch.zeros(3, dtype=dtype)])
+        assert torch.equal(off, expect), (dtype, off)
+        clamped = _encoder("clamped").to(dtype).eval()(*args)["cluster_mean"][0]
+        assert torch.equal(clamped, torch.stack([torch.tensor([1.0, 0, 0], dtype=dtype),
+                                                 torch.tensor([10.0, 2, 0], dtype=dtype),
+                                                 node_a[0, 2].to(dtype)]))
+    with pytest.raises(ValueError, match="clamped or official"):
+        SONetEncoder(cluster_mean="zero")
+
+
+def test_cluster_mean_in_the_model_changes_no_parameter_only_the_outputs():
+    a, b = seeded(conf_of()), seeded(conf_of({"cluster_mean": "official"}))
+    assert_same_state(a, b)
+    x = batch()
+    x["node_a"] = x["points"][:, :16].clone()
+    x["node_b"] = x["points"][:, 16:28].clone()
+    x["node_a"][:, -1] = 1000.0  # an empty cluster: at its node here, at 0 there
+    assert not torch.equal(run(a, x, False)["pc_feat"], run(b, x, False)["pc_feat"])
+
+
+def test_interp_eps_is_what_the_interpolation_adds_to_the_distance_sum():
+    q = torch.tensor([[[0.0, 0, 0]]])
+    ref = torch.tensor([[[1.0, 0, 0], [3, 0, 0]]])
+    feats = torch.tensor([[[10.0, 20.0]]])
+    idx = torch.tensor([[[0, 1]]])
+    w = lambda eps: (1 - 1 / (4 + eps), 1 - 3 / (4 + eps))  # noqa: E731
+    for eps in (0.0, 1e-8, 0.5):
+        out = interpolate_features(q, ref, feats, idx, eps)
+        w0, w1 = w(eps)
+        assert out.item() == pytest.approx(10 * w0 + 20 * w1, rel=1e-6)
+    assert torch.equal(interpolate_features(q, ref, feats, idx),
+                       interpolate_features(q, ref, feats, idx, 1e-8))
+    on_nodes = interpolate_features(ref[:, :1], ref[:, :1], feats[..., :1], idx[..., :1], 0.0)
+    assert torch.isnan(on_nodes).all()  # the official weights: 0 / 0 on a node (no epsilon)
+    a, b = seeded(conf_of()), seeded(conf_of({"interp_eps": 0.0}))
+    assert_same_state(a, b)
+    assert b.pc_decoder.interp_eps == 0.0 and a.pc_decoder.interp_eps == 1e-8
+
+
+def test_neutral_keys_keep_the_training_identity_of_networks_trained_before_them():
+    """A switch at the value that keeps the earlier network is left out of the training
+    identity (so the zoo's keys stay); any other value is in it."""
+    from corri2p.catalog import method_configs_dir
+    from corri2p.methods import load_method
+    from corri2p.methods.networks import network_train_conf
+    from corri2p.models.conf import NEUTRAL_KEYS
+    from corri2p.train.trainer import train_identity
+
+    base = network_train_conf(load_method(method_configs_dir() / "corri2p.yaml"), "cpu")
+    ident = train_identity(base)
+    for dotted in NEUTRAL_KEYS:
+        leaf = dotted.split(".")[1]
+        assert leaf in base.model and base.model[leaf] == NEUTRAL_KEYS[dotted]
+        assert leaf not in ident["model"], dotted
+    assert "head_bias" in ident["model"]  # a switch of before stays
+    for key, value in (("attention_bias", False), ("cluster_mean", "official"),
+                       ("interp_eps", 0.0)):
+        moved = train_identity(OmegaConf.merge(base, {"model": {key: value}}))
+        assert moved["model"][key] == value
+        assert {k: v for k, v in moved["model"].items() if k != key} == ident["model"]

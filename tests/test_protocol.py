@@ -284,3 +284,36 @@ def test_deepi2p_loss_takes_the_cell_convention_of_its_config():
 
     conf = network_train_conf(load_methods()["grid_cls_epnp"].under("official"), "cpu")
     assert conf.loss.cell_convention == "corner"
+
+
+@pytest.mark.parametrize("kind", ["kitti", "nuscenes", None])
+def test_official_nodes_and_k_follow_the_data_kind(tmp_path, kind):
+    """Official CorrI2P runs 256 + 256 nodes with its KITTI options' k 16 (its nuScenes
+    options: 32); at cpu, where corrected halves the paper's k 32 to 16, KITTI's official k is
+    8. The kind comes from the prep preset recorded in the data files; corrected and DeepI2P
+    do not depend on it."""
+    params = {"num_points": 64, **({"dataset": kind} if kind else {})}
+    write_pairs(tmp_path / "train.h5", [make_pair(0), make_pair(1)],
+                {**ATTRS, "preset_params": params})
+    from corri2p.methods.config import data_kind
+
+    assert data_kind(tmp_path) == kind
+    shipped = load_methods()
+    expect = {"kitti": (8, 16), "nuscenes": (16, 32), None: (16, 32)}[kind]
+    for profile, k in zip(("cpu", "paper"), expect):
+        def k_ab(name, protocol, profile=profile):
+            m = shipped[name].under(protocol)
+            return network_train_conf(m, profile, str(tmp_path)).model.point_encoder.k_ab
+
+        assert k_ab("corri2p", "official") == k
+        assert k_ab("corri2p", "corrected") == (16 if profile == "cpu" else 32)
+        assert k_ab("grid_cls_epnp", "official") == (8 if profile == "cpu" else 16)
+        m = shipped["corri2p"].under("official")
+        pe = network_train_conf(m, profile, str(tmp_path)).model.point_encoder
+        assert (pe.num_node_a, pe.num_node_b) == ((64, 64) if profile == "cpu" else (256, 256))
+    if kind == "kitti":
+        from corri2p.methods.config import explain_train_key
+
+        text = explain_train_key(shipped["corri2p"].under("official"), "cpu",
+                                 "model.point_encoder.k_ab", str(tmp_path))
+        assert "Family.protocols.official.datasets.kitti.cpu" in text and "8" in text

@@ -72,7 +72,7 @@ class ModelConf:
       before the softmax over the nodes changes the function;
     - ``cluster_mean`` (SO-Net encoder): ``clamped`` (a node_a cluster's mean is
       ``sum / max(count, 1)``, an empty cluster keeps its node's position) or ``official``
-      (``sum / (count + 1e-5)`` in the network's dtype, so an empty cluster's mean is 0:
+      (``sum / (count + 1e-5)``, the count in float32, so an empty cluster's mean is 0:
       official ``pointnet2.py`` / DeepI2P ``networks_pc.py``);
     - ``interp_eps``: what the kNN interpolation adds to the sum of distances,
       ``w_j = 1 - d_j / (sum_l d_l + eps)`` (official ``upsample_by_interpolation``: 0);
@@ -160,4 +160,5 @@ def network_options(conf: Any) -> NetworkOptions:
         raise ValueError(f"head_dropout must be a probability in [0, 1); got {dropout!r}")
     return NetworkOptions(point_init=point_init, head_bias=head_bias, skip_mode=skip_mode,
                           attention_bias=attention_bias, cluster_mean=cluster_mean,
-                          interp_eps=float(eps), head_hidden=tuple(int(h) for h in hidden), head_dropout=float(dropout))
+                          interp_eps=float(eps), head_hidden=tuple(int(h) for h in hidden),
+                          head_dropout=float(dropout))

@@ -32,7 +32,8 @@ class SONetEncoder(nn.Module):
         k_ab: neighbours of a node_b among the node_a clusters (paper: 32).
         k_interp: nearest node_a kept per point (for the decoder's interpolation; official 3).
         cluster_mean: ``clamped`` (``sum / max(count, 1)``, an empty cluster at its node) or
-            ``official`` (``sum / (count + 1e-5)``, an empty cluster at 0; the official code).
+            ``official`` (``sum / (count + 1e-5)``, the denominator in float32 whatever the
+            points' dtype, an empty cluster at 0; the official code).
     Forward:
         points (B, N, 3), intensity (B, N), normals (B, N, 3), node_a (B, Ma, 3), node_b
         (B, Mb, 3) -> dict: ``point_knn_a`` (B, N, k_interp) nearest node_a of each point,
@@ -74,7 +75,8 @@ class SONetEncoder(nn.Module):
         owner = point_knn_a[..., 0]  # nearest node_a of each point
         if self.cluster_mean == "official":  # sum / (count + 1e-5): an empty cluster at 0
             sums, counts = segment_sum(points.detach(), owner, Ma)
-            cluster_mean = sums / (counts[..., None] + 1e-5)
+            # the official count is float32 whatever the points' dtype (a float mask)
+            cluster_mean = sums / (counts.float()[..., None] + 1e-5)
         else:  # an empty cluster keeps its node position
             mean, counts = segment_mean(points.detach(), owner, Ma)
             cluster_mean = torch.where(counts[..., None] > 0, mean, node_a.detach())
