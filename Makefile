@@ -73,7 +73,7 @@ install: $(STAMP)
 # The fast suite (every module; the long learning, end-to-end and cross-process checks are
 # marked slow and run by `make test-slow`, which .ci/run runs after it).
 test: install browser-deps
-	$(PY) -m pytest -m "not slow"
+	$(PY) -m pytest -m "not slow and not official"
 
 test-slow: install
 	$(PY) -m pytest -m slow

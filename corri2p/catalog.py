@@ -18,7 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 from .conf import build_conf
 from .errors import Corri2pError
 
-__all__ = ["PROTOCOLS", "DEFAULT_PROTOCOL", "PROFILES", "GROUPS", "SLOW_GROUP", "ENV",
+__all__ = ["PROTOCOLS", "DEFAULT_PROTOCOL", "PROFILES", "DATA_KINDS", "GROUPS", "SLOW_GROUP", "ENV",
            "NetworkConf", "ProtocolConf", "MethodConf", "Methods", "ListedConfig",
            "method_configs_dir", "method_dirs", "read_configs", "describe_methods",
            "config_networks"]
@@ -28,6 +28,8 @@ PROTOCOLS = ("corrected", "official")
 DEFAULT_PROTOCOL = "corrected"
 # the training profiles (corri2p.train.conf.PROFILES, which imports torch: checked in its tests)
 PROFILES = ("paper", "cpu")
+# the kinds of prepared data (a prep preset's `dataset`), which ProtocolLayer.datasets may name
+DATA_KINDS = ("kitti", "nuscenes")
 
 GROUPS = ("table1", "table2", "table3", "table4", "table5", "fig7", "ablations", "reference",
           "all")

@@ -109,8 +109,9 @@ def official_modules(root: Path) -> Iterator[types.ModuleType]:
     inside the ``with``); afterwards every module imported inside it, ``sys.path`` and the
     stand-ins are removed again (both checkouts have modules named ``options`` and
     ``layers_pc``)."""
+    stubs = _stub_modules()  # (may import a real torchvision: it stays imported)
     saved_path, before = list(sys.path), set(sys.modules)
-    stubs = {k: v for k, v in _stub_modules().items() if k not in sys.modules}
+    stubs = {k: v for k, v in stubs.items() if k not in sys.modules}
     sys.path.insert(0, str(root))
     sys.modules.update(stubs)
     try:

@@ -104,7 +104,18 @@ def cast(batch: dict, dtype: torch.dtype) -> dict:
 
 
 def max_differences(ours: dict, theirs: dict) -> dict[str, float]:
-    return {k: float((ours[k] - theirs[k]).abs().max()) for k in ours}
+    """The max abs difference of each output (inf where either side is not finite: a NaN
+    never agrees)."""
+    out = {}
+    for k in ours:
+        a, b = ours[k], theirs[k]
+        finite = bool(torch.isfinite(a).all() and torch.isfinite(b).all())
+        out[k] = float((a - b).abs().max()) if finite else float("inf")
+    return out
+
+
+def within(diff: dict[str, float], tol: float) -> bool:
+    return all(v <= tol for v in diff.values())
 
 
 # --- CorrI2P --------------------------------------------------------------------------------
@@ -120,7 +131,10 @@ def corri2p_pair(root, model_conf, seed: int = 0) -> tuple[nn.Module, nn.Module]
     with official_modules(root) as il:
         network, options = il.import_module("network"), il.import_module("options")
         opt = options.Options()
-        opt.node_a_num, opt.node_b_num, opt.k_ab = pe.num_node_a, pe.num_node_b, pe.k_ab
+        # its k is what options.py says (16): ours must be it; the node count is its loader's
+        assert pe.k_ab == opt.k_ab, (pe.k_ab, opt.k_ab)
+        opt.node_a_num = opt.node_b_num = 256  # kitti_pc_img_dataloader.py hard-codes 256
+        assert (pe.num_node_a, pe.num_node_b) == (256, 256)
         official = network.CorrI2P(opt)  # its modules keep the stand-ins they imported
     map_weights(ours, official, CORRI2P_PREFIXES, ignore=("img_encoder.backbone.fc.",))
     return ours.eval(), official.eval()
@@ -156,7 +170,7 @@ def test_corri2p_official_is_the_official_network(corri2p_root, corri2p_nets, dt
     a, b = run_corri2p(corri2p_root, ours.to(dtype), official.to(dtype), batch)
     diff = max_differences(a, b)
     print(f"corri2p@official vs official CorrI2P ({dtype}):", diff)
-    assert max(diff.values()) <= TOL[dtype], diff
+    assert within(diff, TOL[dtype]), diff
 
 
 def test_corri2p_attention_bias_cannot_be_mapped(corri2p_root):
@@ -203,8 +217,9 @@ def deepi2p_pair(root, model_conf, num_points: int, seed: int = 0
             "kitti.options")
         opt = options.Options()
         opt.device = torch.device("cpu")
-        opt.node_a_num, opt.node_b_num, opt.k_ab = pe.num_node_a, pe.num_node_b, pe.k_ab
-        opt.input_pt_num = num_points
+        # DeepI2P's own setting is its KITTI options.py's: ours must be it
+        assert (pe.num_node_a, pe.num_node_b, pe.k_ab, num_points) == (
+            opt.node_a_num, opt.node_b_num, opt.k_ab, opt.input_pt_num)
         official = united.KeypointDetector(opt)
     map_weights(ours, official, DEEPI2P_PREFIXES, ignore=("img_encoder.backbone.fc.",))
     return ours.eval(), official.eval()
@@ -249,7 +264,7 @@ def test_deepi2p_official_is_the_official_classifier_float32(deepi2p_nets):
     scale = {k: float(v.abs().max()) for k, v in a.items()}
     print("deepi2p@official vs official DeepI2P (float32): logits", diff, "of", scale,
           "probabilities", prob)
-    assert max(prob.values()) <= TOL[torch.float32], prob
+    assert within(prob, TOL[torch.float32]), prob
     assert all(diff[k] <= TOL[torch.float32] * scale[k] for k in diff), (diff, scale)
 
 
@@ -259,7 +274,7 @@ def test_deepi2p_official_is_the_official_classifier_float64(deepi2p_nets):
                                                                torch.float64))
     diff = max_differences(a, b)
     print("deepi2p@official vs official DeepI2P (float64): logits", diff)
-    assert max(diff.values()) <= TOL[torch.float64], diff
+    assert within(diff, TOL[torch.float64]), diff
 
 
 @pytest.mark.parametrize("switch", [{"cluster_mean": "clamped"}, {"interp_eps": 1e-8}])

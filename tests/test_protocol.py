@@ -316,4 +316,28 @@ def test_official_nodes_and_k_follow_the_data_kind(tmp_path, kind):
 
         text = explain_train_key(shipped["corri2p"].under("official"), "cpu",
                                  "model.point_encoder.k_ab", str(tmp_path))
-        assert "Family.protocols.official.datasets.kitti.cpu" in text and "8" in text
+        assert "Family.protocols.official.datasets.kitti.cpu" in text
+        assert text.splitlines()[0].rstrip().endswith("= 8"), text
+
+
+@pytest.mark.parametrize("datasets,match", [
+    ({"kiti": {"cpu": {}}}, "unknown data kind 'kiti'"),
+    ({"kitti": {"gpu": {}}}, "unknown profile\\(s\\) gpu"),
+    ({"kitti": {"cpu": {"model": {"point_encoder": {"k_abb": 8}}}}}, "datasets.kitti.cpu"),
+])
+def test_dataset_layers_are_checked_without_data(datasets, match):
+    """A family's per-data-kind layer is checked when a method loads (its kinds, profiles and
+    keys), not when data of that kind first comes."""
+    import dataclasses
+    from types import SimpleNamespace
+
+    from corri2p.methods.config import _check_dataset_layers
+
+    m = load_methods()["corri2p"].under("official")
+    proto = dataclasses.replace(m.family.protocol("official"), datasets=datasets)
+    family = dataclasses.replace(m.family, protocols={"official": proto})
+    fake = SimpleNamespace(family=family, protocol="official", family_path=None)
+    base = network_train_conf(m, "cpu")
+    with pytest.raises(Corri2pError, match=match):
+        _check_dataset_layers(fake, "cpu", base)
+    _check_dataset_layers(m, "cpu", base)  # the shipped layers pass

@@ -269,3 +269,43 @@ def test_shipped_zoo_is_current():
         conf = yaml.safe_load((e.path / "conf.yaml").read_text())
         assert not set(conf) & {"data", "out"}, f"{e.path}: conf.yaml holds machine paths"
     assert not stale, ("stale zoo entries (rebuild with `make zoo`): " + ", ".join(stale))
+
+
+def test_shipped_entries_are_the_networks_the_code_asks_for(tmp_path):
+    """Every shipped entry's config is the training identity today's code computes for its
+    network under the zoo's layer (on a data folder of the entry's kind and image size), so
+    `make bench` finds each one rather than training it: a change of a network's config (a new
+    switch not listed in NEUTRAL_KEYS, a moved default) fails here."""
+    from factories import ATTRS, make_pair
+
+    from corri2p.bench.harness import build_bench_conf
+    from corri2p.bench.netcache import zoo_train_conf
+    from corri2p.data.pairs import write_pairs
+    from corri2p.methods import load_methods
+
+    spec = zoo_spec(REPO / "zoo")
+    methods = load_methods()
+    kinds = {"synth-kitti": "kitti", "synth-nuscenes": "nuscenes"}
+    checked = 0
+    for e in read_entries(REPO / "zoo"):
+        meta = e.meta
+        ds = spec["datasets"][meta["dataset"]]
+        conf = build_bench_conf(ds.get("bench", "default"), [])
+        data = tmp_path / meta["dataset"]
+        if not data.is_dir():
+            data.mkdir()
+            hw = list(meta["config"]["model"]["image_hw"])
+            write_pairs(data / "train.h5", [make_pair(0)],
+                        {**ATTRS, "crop_hw": hw,
+                         "preset_params": {"dataset": kinds[meta["dataset"]]}})
+        found = [(m, role) for m in methods.values() for role in m.networks()
+                 if m.network_name(role) == meta["network"]
+                 and meta["protocol"] in m.conf.protocols]
+        assert found, f"{e.path.name}: no shipped method trains {meta['network']}"
+        m, role = found[0]
+        tconf = zoo_train_conf(spec, conf, m.under(meta["protocol"]), role, str(data), {})
+        ident = train_identity(tconf)
+        assert ident == meta["config"], (e.path.name, netzoo._first_differences(
+            meta["config"], ident))
+        checked += 1
+    assert checked == len(read_entries(REPO / "zoo"))

@@ -56,6 +56,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from ..catalog import (
     _UNIONS,
+    DATA_KINDS,
     ENV,
     GROUPS,
     PROFILES,
@@ -283,8 +284,32 @@ def load_method(path: str | Path, check_training: bool = True) -> Method:
             continue
         for role in method.networks():
             for profile in PROFILES:  # every training key checked now, at every profile
-                network_train_conf(variant, profile, role=role)
+                base = network_train_conf(variant, profile, role=role)
+                _check_dataset_layers(variant, profile, base)
     return method.under(conf.protocols[0])  # (a method of the official protocol only: @official)
+
+
+def _check_dataset_layers(method: Method, profile: str, base: DictConfig) -> None:
+    """The family's per-data-kind layers of ``method``'s protocol (``ProtocolLayer.datasets``):
+    known kinds and profiles, and keys of the training config (checked without data, so that a
+    typo fails before anything trains, not when data of that kind comes)."""
+    datasets = method.family.protocol(method.protocol).datasets
+    where = f"{_family_file(method)}: Family.protocols.{method.protocol}.datasets"
+    for kind, by_profile in datasets.items():
+        if kind not in DATA_KINDS:
+            raise Corri2pError(f"{where}: unknown data kind {kind!r}; known: "
+                               f"{', '.join(DATA_KINDS)}")
+        bad = sorted(set(by_profile or {}) - set(PROFILES))
+        if bad:
+            raise Corri2pError(f"{where}.{kind}: unknown profile(s) {', '.join(bad)}; known: "
+                               f"{', '.join(PROFILES)}")
+        layer = (by_profile or {}).get(profile)
+        if layer:
+            try:
+                OmegaConf.merge(base, layer)
+            except Exception as e:  # omegaconf's key and type errors
+                raise Corri2pError(f"{where}.{kind}.{profile}: {str(e).splitlines()[0]}"
+                                   ) from None
 
 
 def load_methods(extra_dirs: Iterable[str | Path] = (), check_training: bool = True,
@@ -384,8 +409,9 @@ def network_train_layers(method: Method, profile: str, data_dir: str = "",
                          overrides: TrainOverrides = (), role: str = "network") -> list[Layer]:
     """The layers :func:`network_train_conf` merges, lowest first, each named with where it
     is written (``--explain KEY`` prints them): the trainer's and the family's defaults, the
-    profile preset, ``Family.profiles``, the family's layers of the protocol, the config's
-    ``network`` layers and its ``by_protocol`` ones, the data folder, the overrides."""
+    profile preset, ``Family.profiles``, the family's layers of the protocol (all profiles,
+    the profile, the data folder's kind at the profile), the config's ``network`` layers and
+    its ``by_protocol`` ones, the data folder, the overrides."""
     from ..train.conf import train_conf_layers
 
     layers, strings = _method_train_layers(method, profile, data_dir, overrides, role)
@@ -440,6 +466,9 @@ def _method_train_layers(method: Method, profile: str, data_dir: str, overrides:
     if kind is not None:
         layers.append(Layer(f"Family.protocols.{p}.datasets.{kind}.{profile}", fam,
                             dict((proto.datasets.get(kind) or {}).get(profile) or {})))
+    elif data_dir and proto.datasets:  # a folder not prepared yet, or made elsewhere
+        log.info("%s@%s: the kind of the data in %s is unknown, so the protocol's layers for "
+                 "%s are not applied", method.name, p, data_dir, " / ".join(proto.datasets))
     layers += [Layer(f"{role}.train", here, dict(net.train or {})),
                Layer(f"{role}.profiles.{profile}", here, dict(net.profiles.get(profile) or {}))]
     pconf = method._protocol_conf()

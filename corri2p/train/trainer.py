@@ -23,6 +23,7 @@ Run folder: ``conf.yaml``, ``checkpoint.pt``, ``model.pt`` (final weights and mo
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import time
@@ -63,7 +64,7 @@ def train_identity(conf: DictConfig) -> dict:
     A switch added after networks were trained is left out while it has the value that keeps
     the earlier network (:data:`corri2p.models.conf.NEUTRAL_KEYS`), so that adding it keeps
     their keys."""
-    d = conf_to_dict(conf)
+    d = copy.deepcopy(conf_to_dict(conf))  # a plain mapping's nested dicts are not the caller's
     for k in _RUN_KEYS:
         d.pop(k, None)
     for dotted, neutral in NEUTRAL_KEYS.items():
