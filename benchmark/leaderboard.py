@@ -42,8 +42,11 @@ def main(argv: list[str] | None = None) -> list[str]:
         if not args.names:
             raise Corri2pError("remove: name the rows to remove (benchmark/leaderboard.py list "
                                f"{args.folder} lists them)")
-        removed = remove_entries(args.folder, args.names)
-        write_leaderboards(args.folder)
+        from corri2p.locks import folder_lock
+
+        with folder_lock(args.folder, "removing rows"):  # the rows and tables as one update
+            removed = remove_entries(args.folder, args.names)
+            write_leaderboards(args.folder)
         print(f"removed {', '.join(removed)} from {args.folder}; tables and page rewritten")
         return removed
     written = write_leaderboards(args.folder)

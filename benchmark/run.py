@@ -62,6 +62,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--max-test-pairs", type=int, help="0: every test pair")
     p.add_argument("--overwrite", action="store_true", help="retrain and re-predict everything")
     p.add_argument("--overwrite-eval", action="store_true", help="re-predict and re-score")
+    p.add_argument("--trust-unverified", action="store_true",
+                   help="run on a --data folder that has no prep manifest to verify it by")
     p.add_argument("--leaderboards", type=Path, help="default leaderboards/<dataset>")
     p.add_argument("--outputs", type=Path, help="default outputs/")
     p.add_argument("overrides", nargs="*", help="key=value (net.<network>.<key>=v, "
@@ -99,6 +101,8 @@ def main(argv: list[str] | None = None) -> Path | None:
         values["overwrite"] = True
     if args.overwrite_eval:
         values["overwrite_eval"] = True
+    if args.trust_unverified:
+        values["trust_unverified"] = True
     if args.explain:
         from corri2p.bench.explain import explain
 

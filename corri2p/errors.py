@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import errno
 import functools
 import sys
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import TypeVar
 
-__all__ = ["Corri2pError", "ConfigError", "InputError", "cli_errors", "did_you_mean"]
+__all__ = ["Corri2pError", "ConfigError", "InputError", "WriteError", "cli_errors", "did_you_mean",
+           "WRITE_ERRNOS"]
 
 
 class Corri2pError(Exception):
@@ -47,6 +49,29 @@ class InputError(Corri2pError):
         return (type(self), (self.path, self.problem))
 
 
+class WriteError(Corri2pError):
+    """A file that could not be written (disk full, file-size limit, read-only): the message
+    names the file and the cause; nothing half-written is left under the file's name.
+
+    >>> str(WriteError("out/test.h5", "No space left on device"))
+    'out/test.h5: cannot write (No space left on device)'
+    """
+
+    def __init__(self, path: str | Path, cause: str):
+        self.path = str(path)
+        self.cause = cause
+        super().__init__(f"{self.path}: cannot write ({cause})")
+
+    def __reduce__(self):  # picklable, so it crosses process pools intact
+        return (type(self), (self.path, self.cause))
+
+
+# the errnos of a write that the machine refused (not a bug): disk full, quota, file too large,
+# read-only file system, permission, I/O error
+WRITE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EACCES, errno.EPERM,
+                errno.EIO}
+
+
 def did_you_mean(word: str, choices: Iterable[str]) -> str:
     """`` (did you mean 'a' or 'b'?)`` for the ``choices`` close to ``word`` ("" for none).
 
@@ -63,8 +88,9 @@ F = TypeVar("F", bound=Callable[..., object])
 
 
 def cli_errors(main: F) -> F:
-    """Decorate a CLI ``main``: a :class:`Corri2pError` prints ``error: ...`` and exits 2;
-    Ctrl-C exits 130 with a one-line message."""
+    """Decorate a CLI ``main``: a :class:`Corri2pError` (and an ``OSError`` of a refused write,
+    :data:`WRITE_ERRNOS`) prints ``error: ...`` and exits 2; Ctrl-C exits 130 with a one-line
+    message."""
 
     @functools.wraps(main)
     def wrapper(*args, **kwargs):
@@ -72,6 +98,12 @@ def cli_errors(main: F) -> F:
             return main(*args, **kwargs)
         except Corri2pError as e:
             print(f"error: {e}", file=sys.stderr)
+            sys.exit(2)
+        except OSError as e:  # the machine refused a write: one line naming the file
+            if e.errno not in WRITE_ERRNOS:
+                raise
+            where = f"{e.filename}: " if e.filename else ""
+            print(f"error: {where}cannot write ({e.strerror or e})", file=sys.stderr)
             sys.exit(2)
         except BrokenPipeError:  # the reader stopped early (``| head``): not an error
             sys.stderr.close()

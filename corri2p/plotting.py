@@ -33,6 +33,13 @@ def finish_figure(fig: Any, axes: Any, title: str, path: Path, legend: bool = Fa
         handles, labels = zip(*fig_legend)
         fig.legend(handles, labels, loc="center left", bbox_to_anchor=(1.0, 0.5),
                    frameon=False)
-    fig.savefig(path, dpi=110, bbox_inches="tight" if fig_legend else None)
+    import io
+
+    from .safewrite import atomic_write
+
+    buf = io.BytesIO()  # drawn in memory, then renamed into place: never a torn PNG
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight" if fig_legend else None)
     plt.close(fig)
+    data = buf.getvalue()
+    atomic_write(path, lambda fh: fh.write(data), ".partial")
     return path

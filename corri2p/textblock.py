@@ -19,5 +19,7 @@ def replace_block(path: str | Path, begin: str, end: str, block: str) -> bool:
     head, rest = text.split(begin, 1)
     new = head + block + rest.split(end, 1)[1]
     if new != text:
-        path.write_text(new)
+        from .safewrite import atomic_text
+
+        atomic_text(path, new)
     return new != text

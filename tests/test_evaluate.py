@@ -138,15 +138,16 @@ def test_evaluate_cli(test_file, tmp_path):
     path = write_predictions(tmp_path / "p.h5", [{"pair_id": i, "T_est": t} for i, t in
                                                  zip(ids, T)], {})
     proc = subprocess.run([sys.executable, str(REPO / "benchmark" / "evaluate.py"),
-                           "--predictions", str(path), "--data", str(test_file.parent)],
-                          capture_output=True, text=True)
+                           "--predictions", str(path), "--data", str(test_file.parent),
+                           "--trust-unverified"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert "accuracy (RTE<2 m, RRE<5 deg) 100.0%" in proc.stdout
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["all_pairs"]["accuracy"] == 1.0
     proc = subprocess.run([sys.executable, str(REPO / "benchmark" / "evaluate.py"),
                            "--predictions", str(tmp_path / "none.h5"), "--data",
-                           str(test_file.parent)], capture_output=True, text=True)
+                           str(test_file.parent), "--trust-unverified"], capture_output=True,
+                          text=True)
     assert proc.returncode == 2 and "no such predictions file" in proc.stderr
 
 
@@ -173,8 +174,8 @@ def test_a_test_file_changed_after_the_prep_is_refused(test_file, tmp_path):
     with pytest.raises(InputError, match="recorded test_set"):
         submit(tmp_path / "lb", path, test_file, "Mine")
     proc = subprocess.run([sys.executable, str(REPO / "benchmark" / "evaluate.py"),
-                           "--predictions", str(path), "--data", str(test_file.parent)],
-                          capture_output=True, text=True)
+                           "--predictions", str(path), "--data", str(test_file.parent),
+                           "--trust-unverified"], capture_output=True, text=True)
     assert proc.returncode == 2 and str(test_file) in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
 

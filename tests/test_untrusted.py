@@ -376,7 +376,7 @@ def test_match_indices_are_checked(test_file, tmp_path):
 
 
 @pytest.mark.parametrize("field,value,match", [
-    ("valid", np.array(["yes"] * 6, dtype="S3"), "valid: malformed"),
+    ("valid", np.array(["yes"] * 6, dtype="S3"), r"valid: dtype \|S3 is not numeric"),
     ("valid", np.array([2, 0, 0, 0, 0, 0]), "valid: malformed"),
     ("time_net_s", np.zeros(5), r"time_net_s: malformed \(shape \(5,\)"),
     ("num_corr", np.array([-1, 0, 0, 0, 0, 0]), "num_corr: malformed"),
@@ -404,8 +404,8 @@ def test_bad_version_and_cli(test_file, tmp_path):
     with h5py.File(path, "a") as h:
         h.attrs["predictions_version"] = "abc"
     proc = subprocess.run([sys.executable, str(REPO / "benchmark" / "evaluate.py"),
-                           "--predictions", str(path), "--data", str(test_file)],
-                          capture_output=True, text=True)
+                           "--predictions", str(path), "--data", str(test_file),
+                           "--trust-unverified"], capture_output=True, text=True)
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
         f"error: {path}: attribute predictions_version='abc' is not an integer"]

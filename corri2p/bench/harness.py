@@ -39,6 +39,7 @@ from tqdm import tqdm
 
 from ..conf import at_least, check_bounds, conf_to_dict
 from ..errors import ConfigError, Corri2pError
+from ..locks import folder_lock
 from ..logs import get_logger
 from ..provenance import Layer, merge_layers, relative_source, source_of
 from ..settings import cwd_relative, leaderboards_dir, outputs_dir, prepared_dir, raw_dir
@@ -87,6 +88,7 @@ class BenchConf:
     dataset: str = "synth-kitti"  # synth-kitti | synth-nuscenes | kitti | nuscenes
     profile: str = "cpu"  # cpu | paper
     data: str = ""  # a prepared folder (train.h5 / test.h5); default from dataset + profile
+    trust_unverified: bool = False  # accept a `data` folder without a prep manifest
     raw: str = ""  # raw dataset root (kitti / nuscenes); synthetic data is generated if absent
     synth_size: str = "bench"  # size of generated synthetic raw data: tiny | bench
     seed: int = 0
@@ -207,6 +209,10 @@ def prepare_dataset(conf: DictConfig) -> Path:
             except Corri2pError as e:
                 raise Corri2pError(f"{e} (with prep/kitti.py or prep/nuscenes.py; --data "
                                    "folders are never replaced by the harness)") from None
+        elif not conf.trust_unverified:
+            raise Corri2pError(f"{data}: no manifest.json to verify the prepared files by (not "
+                               "made by prep/kitti.py or prep/nuscenes.py, or damaged); pass "
+                               "--trust-unverified to run on it anyway")
         return data
     from ..data import kitti, nuscenes
 
@@ -216,7 +222,10 @@ def prepare_dataset(conf: DictConfig) -> Path:
         from ..synth import generate_kitti, generate_nuscenes
 
         gen = generate_nuscenes if conf.dataset == "synth-nuscenes" else generate_kitti
-        gen(raw, size=conf.synth_size, seed=conf.seed, workers=conf.workers, overwrite=True)
+        with folder_lock(raw, "generating the synthetic data"):
+            if not _raw_present(raw):  # (another run may have made it meanwhile)
+                gen(raw, size=conf.synth_size, seed=conf.seed, workers=conf.workers,
+                    overwrite=True)
     elif not raw.exists():
         raise Corri2pError(f"{raw}: no raw {conf.dataset} data; pass --raw ROOT")
     out = prepared_folder(conf)
@@ -357,7 +366,20 @@ def run_benchmark(conf: DictConfig | BenchConf) -> Path:
     if not isinstance(conf, DictConfig):
         conf = build_bench_conf(**asdict(conf))
     t0 = time.perf_counter()
-    plan = plan_benchmark(conf)
+    plan = plan_benchmark(conf)  # (a bad config fails here, before anything is written)
+    # one writer at a time (corri2p.locks): a second run of this dataset and profile waits,
+    # then finds this one's networks and predictions cached
+    with folder_lock(bench_out_root(conf), "running the benchmark"):
+        return _run_benchmark(conf, plan, t0)
+
+
+def bench_out_root(conf: DictConfig) -> Path:
+    """The bench output root of ``conf``'s run (its network and prediction caches):
+    ``outputs/<dataset>/<profile>``."""
+    return (Path(conf.outputs) if conf.outputs else outputs_dir()) / conf.dataset / conf.profile
+
+
+def _run_benchmark(conf: DictConfig, plan: Plan, t0: float) -> Path:
     ws = open_workspace(conf, plan, t0)
     networks = resolve_networks(ws, plan)
     runs = resolve_method_runs(ws, plan, networks)
@@ -383,7 +405,7 @@ def open_workspace(conf: DictConfig, plan: Plan, t0: float) -> Workspace:
     skipped = skipped_frames(data)
     for s in skipped:
         log.info("skipped frame: %s: %s", s["file"], s["reason"])
-    out_root = (Path(conf.outputs) if conf.outputs else outputs_dir()) / conf.dataset / conf.profile
+    out_root = bench_out_root(conf)
     lb = Path(conf.leaderboards) if conf.leaderboards else leaderboards_dir() / conf.dataset
     test_set = checked_test_set(data / "test.h5")  # a test.h5 changed since its prep: refused
     others, dropped = other_rows(lb, {m.name for m in plan.methods}, test_set, conf)
@@ -452,12 +474,19 @@ def score_runs(ws: Workspace, runs: list[MethodRun], bar: tqdm) -> list[Entry]:
 def write_results(ws: Workspace, plan: Plan, networks: dict[tuple[str, str], NetworkRun],
                   entries: list[Entry], bar: tqdm) -> None:
     """Merge ``entries`` into the leaderboard folder's rows (keeping the others' and their
-    timings where the results did not change) and write ``run.json`` and the run's record."""
+    timings where the results did not change) and write ``run.json`` and the run's record,
+    holding the folder's lock (:mod:`corri2p.locks`)."""
+    bar.set_description("results")
+    with folder_lock(ws.lb, "writing its results"):
+        _write_results(ws, plan, networks, entries)
+    bar.update(1)
+
+
+def _write_results(ws: Workspace, plan: Plan, networks: dict[tuple[str, str], NetworkRun],
+                   entries: list[Entry]) -> None:
     from ..eval.results import load_entries, merge_entries, read_run, save_entries, write_run
 
-    bar.set_description("results")
     conf, lb = ws.conf, ws.lb
-    lb.mkdir(parents=True, exist_ok=True)
     old = load_entries(lb)
     entries = kept_timings(entries, old, conf.timings)
     names = {e.name for e in entries}
@@ -474,7 +503,6 @@ def write_results(ws: Workspace, plan: Plan, networks: dict[tuple[str, str], Net
                           "seconds": seconds_taken, "test_set": ws.test_set})
     log.info("benchmark: %d rows in %s s%s", len(entries), seconds_taken,
              f"; kept {len(ws.others)} other rows in {lb}" if ws.others else "")
-    bar.update(1)
 
 
 def _run_record(ws: Workspace, plan: Plan, networks: dict[tuple[str, str], NetworkRun]

@@ -14,6 +14,7 @@ import shlex
 import shutil
 import sys
 from collections.abc import Sequence
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -21,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 from omegaconf import OmegaConf
 
 from ..errors import Corri2pError
+from ..locks import folder_lock
 from ..logs import get_logger
 from ..settings import outputs_dir
 from ..train import train_identity
@@ -127,10 +129,21 @@ def _command(item: ZooItem) -> str:
 def build_zoo(root: Path | str = "", datasets: Sequence[str] = (), jobs: int = 2,
               overrides: Sequence[str] = (), dry_run: bool = False) -> list[str]:
     """Train what the zoo lacks and export it (module doc); returns one line per network."""
-    from tqdm import tqdm
-
     root = zoo_root(root)
     items = zoo_items(root, datasets, overrides)
+    if dry_run:
+        return _build(root, items, jobs, dry_run)
+    # one writer at a time (corri2p.locks): the bench output roots it trains into (and the
+    # zoo itself while it exports and prunes)
+    with ExitStack() as held:
+        for out_root in sorted({outputs_dir() / i.dataset / i.profile for i in items}):
+            held.enter_context(folder_lock(out_root, "building the zoo"))
+        return _build(root, items, jobs, dry_run)
+
+
+def _build(root: Path, items: list[ZooItem], jobs: int, dry_run: bool) -> list[str]:
+    from tqdm import tqdm
+
     lines, todo = [], []
     current: dict[tuple, Path] = {}  # (dataset, profile, network, protocol) -> current entry
     for item in items:
@@ -159,6 +172,14 @@ def build_zoo(root: Path | str = "", datasets: Sequence[str] = (), jobs: int = 2
                file=sys.stderr, disable=None)
     run_jobs(train_job, jobs_, jobs, bar, stage_line(bar))
     bar.close()
+    with folder_lock(root, "exporting into the zoo"):
+        return _export(root, todo, current, lines)
+
+
+def _export(root: Path, todo: list[tuple[ZooItem, NetworkRun, bool]],
+            current: dict[tuple, Path], lines: list[str]) -> list[str]:
+    """Export every trained network of ``todo`` into the zoo, then prune what they
+    supersede."""
     for item, net, _ in todo:
         run_dir = net.folder
         steps = train_steps(item.tconf, run_dir, item.data)

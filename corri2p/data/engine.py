@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import io
 import json
 import multiprocessing as mp
 import os
@@ -36,7 +37,7 @@ import sys
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -47,7 +48,9 @@ from tqdm import tqdm
 from .. import __version__
 from ..errors import Corri2pError, InputError
 from ..filehash import sha256_file, test_set_digest
+from ..locks import folder_lock, writable
 from ..logs import get_logger
+from ..safewrite import atomic_text, atomic_write
 from .pairs import FIELDS, FORMAT_VERSION, PairWriter
 
 __all__ = ["Task", "PrepResult", "run_prep", "run_preset_prep", "SkippedFramesError",
@@ -117,12 +120,7 @@ def _safe_id(task_id: str) -> str:
 
 
 def _atomic_write_bytes(path: Path, write: Callable[[Any], None]) -> None:
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    with open(tmp, "wb") as fh:
-        write(fh)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    atomic_write(path, write)  # a refused write: WriteError naming the file, no temp file left
 
 
 def _stage_result(staging: Path, task: Task, pairs: list[dict[str, Any]]) -> None:
@@ -135,8 +133,10 @@ def _stage_result(staging: Path, task: Task, pairs: list[dict[str, Any]]) -> Non
         [p["source"] if isinstance(p.get("source"), str) else json.dumps(p.get("source", {}),
                                                                           sort_keys=True)
          for p in pairs], dtype=str)
-    _atomic_write_bytes(staging / f"{_safe_id(task.task_id)}.npz",
-                        lambda fh: np.savez(fh, **arrays))
+    buf = io.BytesIO()  # the archive in memory first: a refused write is one clean error
+    np.savez(buf, **arrays)
+    data = buf.getvalue()
+    _atomic_write_bytes(staging / f"{_safe_id(task.task_id)}.npz", lambda fh: fh.write(data))
 
 
 def _file_stat(path: str) -> list[int] | None:
@@ -262,15 +262,19 @@ def quick_hash(path: Path) -> str:
 ALWAYS_FULL = ("test.h5", "test_poses.csv")
 
 
-def verify_outputs(out: Path, manifest: Mapping[str, Any], full: bool = False) -> None:
-    """Check the files a manifest lists against the folder: presence, size, and the sha256
-    (test files always; every file with ``full``) or the quick hash. Raises
-    :class:`~corri2p.errors.Corri2pError` naming the first file that does not match."""
+def verify_outputs(out: Path, manifest: Mapping[str, Any], full: bool = False,
+                   only: Sequence[str] | None = None) -> None:
+    """Check the files a manifest lists (``only`` those named, when given) against the
+    folder: presence, size, and the sha256 (test files always; every file with ``full``) or
+    the quick hash. Raises :class:`~corri2p.errors.Corri2pError` naming the first file that
+    does not match."""
     sums = manifest.get("checksums", {})
     sizes = manifest.get("sizes", {})
     quick = manifest.get("quick_checksums", {})
     for name in sorted(set(sums) | {f"{s}.h5" for s, n in manifest.get("counts", {}).items()
                                     if n}):
+        if only is not None and name not in only:
+            continue
         path = out / name
         if not path.is_file():
             raise Corri2pError(f"{path}: missing from the prepared folder (listed in its "
@@ -426,39 +430,57 @@ def _assemble(out: Path, staging: Path, tasks: Sequence[Task], attrs: Mapping[st
               redo: Callable[[Task], None]) -> dict[str, int]:
     counts: dict[str, int] = {}
     for split in sorted({t.split for t in tasks}):
-        writer: PairWriter | None = None
-        n = 0
+        writers: list[PairWriter] = []
         ids: list[str] = []
         poses: list[np.ndarray] = []  # of the test split: its test_set fingerprint
-        for task in tasks:
-            if task.split != split:
-                continue
-            f = staging / f"{_safe_id(task.task_id)}.npz"
-            if not f.exists():
-                continue
-            z = _load_staged(f, task, redo)
-            if len(z["pair_id"]) == 0:
-                continue
-            if writer is None:
-                writer = PairWriter(
-                    out / f"{split}.h5", z["image"].shape[1:3], z["points"].shape[1],
-                    {**attrs, "split": split, "crop_hw": list(crop_hw[split])},
-                    compression,
-                )
-            for i in range(len(z["pair_id"])):
-                writer.append({name: z[name][i] for name in ARRAY_FIELDS}
-                              | {"pair_id": str(z["pair_id"][i]),
-                                 "source": str(z["source"][i])})
+        try:
+            counts[split] = _assemble_split(out, staging, tasks, split, attrs, crop_hw,
+                                            compression, redo, ids, poses, writers)
+            for writer in writers:
                 if split == "test":
-                    ids.append(str(z["pair_id"][i]))
-                    poses.append(z["T_cam_pc"][i])
-                n += 1
-        if writer is not None:
-            if split == "test":
-                writer.attrs["test_set"] = test_set_digest(ids, np.asarray(poses))
-            writer.close()
-        counts[split] = n
+                    writer.attrs["test_set"] = test_set_digest(ids, np.asarray(poses))
+                writer.close()
+        except BaseException:
+            for w in writers:  # nothing half-written stays behind (a WriteError aborted it)
+                if w.tmp_path.exists():
+                    w.abort()
+            raise
     return counts
+
+
+def _assemble_split(out: Path, staging: Path, tasks: Sequence[Task], split: str,
+                    attrs: Mapping[str, Any], crop_hw: Mapping[str, Sequence[int]],
+                    compression: str | None, redo: Callable[[Task], None], ids: list[str],
+                    poses: list[np.ndarray], writers: list[PairWriter]) -> int:
+    """Append the staged pairs of ``split``, in task order, to a new writer (put in
+    ``writers`` as soon as it exists, so the caller can abort it); return how many (the test
+    split's ids and poses are collected into ``ids`` and ``poses``)."""
+    writer: PairWriter | None = None
+    n = 0
+    for task in tasks:
+        if task.split != split:
+            continue
+        f = staging / f"{_safe_id(task.task_id)}.npz"
+        if not f.exists():
+            continue
+        z = _load_staged(f, task, redo)
+        if len(z["pair_id"]) == 0:
+            continue
+        if writer is None:
+            writer = PairWriter(
+                out / f"{split}.h5", z["image"].shape[1:3], z["points"].shape[1],
+                {**attrs, "split": split, "crop_hw": list(crop_hw[split])},
+                compression,
+            )
+            writers.append(writer)
+        for i in range(len(z["pair_id"])):
+            writer.append({name: z[name][i] for name in ARRAY_FIELDS}
+                          | {"pair_id": str(z["pair_id"][i]), "source": str(z["source"][i])})
+            if split == "test":
+                ids.append(str(z["pair_id"][i]))
+                poses.append(z["T_cam_pc"][i])
+            n += 1
+    return n
 
 
 def _write_test_poses(out: Path) -> Path | None:
@@ -471,15 +493,13 @@ def _write_test_poses(out: Path) -> Path | None:
         ids = f.pair_ids
         T = f.field("T_cam_pc")[:]
     csv_path = out / "test_poses.csv"
-    tmp = csv_path.with_name(csv_path.name + ".partial")
-    with open(tmp, "w", newline="") as fh:
-        fh.write(f"# test_set: {test_set_digest(ids, T)}\n")  # readers: comment="#"
-        w = csv.writer(fh)
-        w.writerow(["pair_id"] + [f"T_cam_pc_{r}{c}" for r in range(4) for c in range(4)])
-        for pid, M in zip(ids, T):
-            w.writerow([pid] + [repr(float(x)) for x in M.reshape(-1)])
-    os.replace(tmp, csv_path)
-    return csv_path
+    text = io.StringIO(newline="")
+    text.write(f"# test_set: {test_set_digest(ids, T)}\n")  # readers: comment="#"
+    w = csv.writer(text)
+    w.writerow(["pair_id"] + [f"T_cam_pc_{r}{c}" for r in range(4) for c in range(4)])
+    for pid, M in zip(ids, T):
+        w.writerow([pid] + [repr(float(x)) for x in M.reshape(-1)])
+    return atomic_text(csv_path, text.getvalue())
 
 
 def run_prep(
@@ -537,8 +557,12 @@ def run_prep(
                                       "prep_version": PREP_VERSION, "tasks": tasks_digest})
     if verify not in ("quick", "full"):
         raise Corri2pError(f"verify must be 'quick' or 'full', not {verify!r}")
-    if _check_output_folder(out, fingerprint, overwrite, verify, retry_skips, params,
-                            tasks_digest):
+
+    def reuse() -> PrepResult | None:
+        """The result of a folder that already holds exactly this work, else None."""
+        if not _check_output_folder(out, fingerprint, overwrite, verify, retry_skips, params,
+                                    tasks_digest):
+            return None
         manifest = json.loads((out / "manifest.json").read_text())
         log.info("%s: already prepared with these parameters (%s); nothing to do", out,
                  manifest["counts"])
@@ -547,6 +571,65 @@ def run_prep(
         if result.skipped and not allow_skips:
             raise SkippedFramesError(result.skipped, out)
         return result
+
+    if not writable(out):  # a finished read-only folder is still reusable (no lock to take)
+        done = reuse()
+        if done is not None:
+            return done
+        raise Corri2pError(f"{out}: cannot write the output folder (permission denied)")
+    job = _Job(process, tasks, out, params, attrs, crop_hw, inputs, workers, num_shards,
+               shard_index, compression, desc, fingerprint, tasks_digest, t0)
+    # one writer at a time (corri2p.locks): the whole job holds the folder's lock; a shard of
+    # an array job holds it to set up and to assemble, and its own shard lock while it works,
+    # so that shards run side by side and the whole job waits for running shards
+    shard_lock = f".corri2p.shard-{shard_index}of{num_shards}.lock" if num_shards > 1 else None
+    with ExitStack() as shard_hold:
+        with folder_lock(out, "preparing it"):
+            if shard_lock is None:
+                for other in sorted(out.glob(".corri2p.shard-*.lock")):
+                    shard_hold.enter_context(folder_lock(out, f"running after {other.name}",
+                                                         name=other.name))
+            done = reuse()
+            if done is not None:
+                return done
+            _open_staging(out, fingerprint, params)
+            if shard_lock is None:
+                timings, n_todo = _process(job)
+                return _finish(job, timings, n_todo, allow_skips)
+            shard_hold.enter_context(folder_lock(
+                out, f"shard {shard_index + 1}/{num_shards}", name=shard_lock))
+        timings, n_todo = _process(job)
+    with folder_lock(out, "assembling it"):
+        done = reuse()  # another shard assembled it meanwhile
+        if done is not None:
+            return done
+        return _finish(job, timings, n_todo, allow_skips)
+
+
+@dataclass
+class _Job:
+    """What :func:`run_prep` was asked to do (its arguments and fingerprints)."""
+
+    process: Callable[[Task, Mapping[str, Any]], list[dict[str, Any]]]
+    tasks: Sequence[Task]
+    out: Path
+    params: Mapping[str, Any]
+    attrs: Mapping[str, Any]
+    crop_hw: Mapping[str, Sequence[int]]
+    inputs: Mapping[str, Any]
+    workers: int | None
+    num_shards: int
+    shard_index: int
+    compression: str | None
+    desc: str
+    fingerprint: str
+    tasks_digest: str
+    t0: float
+
+
+def _open_staging(out: Path, fingerprint: str, params: Mapping[str, Any]) -> Path:
+    """The staging folder, made ready: writable, its parameters recorded, the temp files of
+    dead processes and torn staged results removed."""
     staging = out / STAGING
     try:
         staging.mkdir(parents=True, exist_ok=True)
@@ -563,25 +646,40 @@ def run_prep(
             stale.unlink(missing_ok=True)
     for bad in _drop_unreadable_staging(staging):
         log.info("%s: a staged result that does not read back; its frame is redone", bad)
+    return staging
 
+
+def _process(job: _Job) -> tuple[dict[str, float], int]:
+    """Stage every task of this shard not staged yet; the timings and how many it did."""
+    staging = job.out / STAGING
+    workers = job.workers
     if workers is None:
         workers = os.cpu_count() or 1
-    mine = [t for i, t in enumerate(tasks) if i % num_shards == shard_index]
+    mine = [t for i, t in enumerate(job.tasks) if i % job.num_shards == job.shard_index]
     todo = [t for t in mine if not _is_staged(staging, t)]
     if len(todo) < len(mine):
         log.info("resuming: %d of %d frames already done", len(mine) - len(todo), len(mine))
-    shard_desc = desc if num_shards == 1 else f"{desc} [shard {shard_index + 1}/{num_shards}]"
+    shard_desc = job.desc if job.num_shards == 1 else \
+        f"{job.desc} [shard {job.shard_index + 1}/{job.num_shards}]"
     t_process = time.perf_counter()
-    _execute(process, todo, params, staging, workers, shard_desc)
-    timings = {"process": time.perf_counter() - t_process}
+    _execute(job.process, todo, job.params, staging, workers, shard_desc)
+    return {"process": time.perf_counter() - t_process}, len(todo)
 
+
+def _finish(job: _Job, timings: dict[str, float], n_todo: int, allow_skips: bool
+            ) -> PrepResult:
+    """Assemble the pair files, ``test_poses.csv`` and the manifest once every task of every
+    shard is staged (else the unfinished result of a shard), and remove the staging folder."""
+    out, tasks, t0 = job.out, job.tasks, job.t0
+    staging = out / STAGING
     missing = [t for t in tasks if not _is_staged(staging, t)]
     skipped = []
     for f in sorted(staging.glob("*.skip.json")):
         skipped.append(json.loads(f.read_text()))
     if missing:
         log.info("shard %d/%d done; %d frames belong to other shards. Run without --num-shards "
-                 "once all shards finished to merge.", shard_index + 1, num_shards, len(missing))
+                 "once all shards finished to merge.", job.shard_index + 1, job.num_shards,
+                 len(missing))
         return PrepResult(out, {}, skipped, False, time.perf_counter() - t0)
 
     filtered: dict[str, int] = {}
@@ -589,8 +687,8 @@ def run_prep(
         reason = json.loads(f.read_text())["reason"]
         filtered[reason] = filtered.get(reason, 0) + 1
     t_assemble = time.perf_counter()
-    counts = _assemble(out, staging, tasks, attrs, crop_hw, compression,
-                       redo=lambda task: _run_one(process, task, params, str(staging)))
+    counts = _assemble(out, staging, tasks, job.attrs, job.crop_hw, job.compression,
+                       redo=lambda task: _run_one(job.process, task, job.params, str(staging)))
     poses = _write_test_poses(out)
     timings["assemble"] = time.perf_counter() - t_assemble
     outputs = [out / f"{s}.h5" for s in counts if (out / f"{s}.h5").exists()]
@@ -598,12 +696,12 @@ def run_prep(
         outputs.append(poses)
     manifest = {
         "tool_version": f"corri2p {__version__}",
-        "fingerprint": fingerprint,
-        "params": params,
+        "fingerprint": job.fingerprint,
+        "params": job.params,
         "format_version": FORMAT_VERSION,
         "prep_version": PREP_VERSION,
-        "tasks_digest": tasks_digest,
-        "inputs": inputs,
+        "tasks_digest": job.tasks_digest,
+        "inputs": job.inputs,
         "counts": counts,
         "num_frames": len(tasks),
         "skipped": skipped,
@@ -612,17 +710,14 @@ def run_prep(
         "sizes": {p.name: p.stat().st_size for p in outputs},
         "quick_checksums": {p.name: quick_hash(p) for p in outputs},
     }
-    tmp = out / "manifest.json.partial"
-    tmp.write_text(json.dumps(manifest, indent=2, default=str))
-    os.replace(tmp, out / "manifest.json")
+    atomic_text(out / "manifest.json", json.dumps(manifest, indent=2, default=str))
     shutil.rmtree(staging, ignore_errors=True)
     for s in skipped:
         log.info("skipped: %s: %s", s["file"], s["reason"])
     if not any(counts.values()):
         raise Corri2pError(f"{out}: no pair was kept (filtered: {filtered or 'none'}; "
                            f"skipped: {len(skipped)}); see {out / 'manifest.json'}")
-    result = PrepResult(out, counts, skipped, True, time.perf_counter() - t0, timings,
-                        len(todo))
+    result = PrepResult(out, counts, skipped, True, time.perf_counter() - t0, timings, n_todo)
     if skipped and not allow_skips:
         raise SkippedFramesError(skipped, out)
     return result

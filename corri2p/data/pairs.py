@@ -23,7 +23,8 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +40,7 @@ from ..geometry import (
     se3_inverse,
     transform_points,
 )
+from ..safewrite import h5_unraisable, release_h5, write_error
 
 # the random ground-plane transform of every pair (prep), as the leaderboards state it
 PERTURBATION = "yaw U(-2π, 2π) about camera y; tx, tz U(-10, 10) m; ty = 0"
@@ -102,20 +104,40 @@ class PairWriter:
         self.N = int(num_points)
         self.attrs = dict(attrs)
         self.count = 0
-        self._h5 = h5py.File(self.tmp_path, "w")
-        for name, (dtype, shape_fn) in FIELDS.items():
-            shape = shape_fn(self.H, self.W, self.N)
-            self._h5.create_dataset(
-                name,
-                shape=(0,) + shape,
-                maxshape=(None,) + shape,
-                dtype=_str_dtype() if dtype is None else dtype,
-                chunks=(1,) + shape if shape else (1024,),
-                compression=compression if name == "image" else None,
-            )
+        try:
+            self._h5 = h5py.File(self.tmp_path, "w", rdcc_nbytes=0)
+        except OSError as e:
+            raise write_error(self.path, e) or e from None
+        with self._failing():
+            for name, (dtype, shape_fn) in FIELDS.items():
+                shape = shape_fn(self.H, self.W, self.N)
+                self._h5.create_dataset(
+                    name,
+                    shape=(0,) + shape,
+                    maxshape=(None,) + shape,
+                    dtype=_str_dtype() if dtype is None else dtype,
+                    chunks=(1,) + shape if shape else (1024,),
+                    compression=compression if name == "image" else None,
+                )
+
+    @contextmanager
+    def _failing(self) -> Iterator[None]:
+        """A refused write (disk full, file-size limit) in the block, raised or met where h5py
+        closes an object (:func:`~corri2p.safewrite.h5_unraisable`): the partial file is
+        released and removed, and :class:`~corri2p.errors.WriteError` names the file."""
+        try:
+            with h5_unraisable(self.path):
+                yield
+        except (OSError, RuntimeError) as e:
+            err = write_error(self.path, e)
+            if err is None:
+                raise
+            self.abort()
+            raise err from None
 
     def append(self, pair: Mapping[str, Any]) -> None:
         """Append one pair (a mapping with every field of :data:`FIELDS`; ``source`` optional)."""
+        values = {}
         for name, (dtype, shape_fn) in FIELDS.items():
             value = pair.get(name, "" if name == "source" else None)
             if value is None:
@@ -127,9 +149,13 @@ class PairWriter:
                     raise ValueError(f"field {name!r} has shape {value.shape}, expected {expected}")
             elif not isinstance(value, str):
                 value = json.dumps(value, sort_keys=True)
-            ds = self._h5[name]
-            ds.resize(self.count + 1, axis=0)
-            ds[self.count] = value
+            values[name] = value
+        with self._failing():
+            for name, value in values.items():
+                ds = self._h5[name]
+                ds.resize(self.count + 1, axis=0)
+                ds[self.count] = value
+                del ds  # closed (and flushed) here, inside the block
         self.count += 1
 
     def close(self) -> Path:
@@ -142,17 +168,19 @@ class PairWriter:
             "num_points": self.N,
             **self.attrs,
         }
-        for key, value in attrs.items():
-            if isinstance(value, (dict, list, tuple)) and key not in ("image_hw", "crop_hw"):
-                value = json.dumps(value, sort_keys=True)
-            self._h5.attrs[key] = value
-        self._h5.close()
-        os.replace(self.tmp_path, self.path)
+        with self._failing():
+            for key, value in attrs.items():
+                if isinstance(value, (dict, list, tuple)) and key not in ("image_hw", "crop_hw"):
+                    value = json.dumps(value, sort_keys=True)
+                self._h5.attrs[key] = value
+            self._h5.close()
+            os.replace(self.tmp_path, self.path)
         return self.path
 
     def abort(self) -> None:
-        """Drop the partial file."""
-        self._h5.close()
+        """Drop the partial file (also one whose writes fail:
+        :func:`~corri2p.safewrite.release_h5`)."""
+        release_h5(self._h5)
         self.tmp_path.unlink(missing_ok=True)
 
     def __enter__(self) -> PairWriter:

@@ -38,14 +38,44 @@ import numpy as np
 
 from ..errors import InputError
 from ..filehash import test_set_digest
+from ..safewrite import h5_output
 
-__all__ = ["PREDICTIONS_VERSION", "Predictions", "read_predictions", "write_predictions",
-           "test_set_fingerprint", "recorded_test_set", "checked_test_set", "restrict"]
+__all__ = ["PREDICTIONS_VERSION", "Predictions", "Limits", "read_predictions",
+           "write_predictions", "test_set_fingerprint", "recorded_test_set", "checked_test_set",
+           "restrict", "limits_of"]
 
 PREDICTIONS_VERSION = 1
 SCALARS = {"valid": np.bool_, "time_net_s": np.float64, "time_solver_s": np.float64,
            "num_corr": np.int32, "num_inliers": np.int32}
 VLEN = {"pc_overlap": np.uint8, "corr_point_index": np.int32, "corr_uv": np.float32}
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What a predictions file of a test set can hold, checked from its metadata before any
+    of its data is read (a small file can declare huge compressed datasets): at most
+    ``pairs`` pairs (the test set's), ``points`` points per pair and ``pixels`` image pixels.
+    None: unbounded (a file of one's own)."""
+
+    pairs: int | None = None
+    points: int | None = None
+    pixels: int | None = None
+
+
+MAX_ID_BYTES = 1024  # a fixed-length pair id longer than this is no pair id
+
+
+def limits_of(test_file: str | Path) -> Limits:
+    """The :class:`Limits` of the test pair file ``test_file`` (from its metadata)."""
+    test_file = Path(test_file)
+    try:
+        with h5py.File(test_file, "r") as t:
+            n = int(t["pair_id"].shape[0])
+            points = int(t["points"].shape[1])
+            h, w = (int(x) for x in t["image"].shape[1:3])
+    except (OSError, KeyError, ValueError, IndexError) as e:
+        raise InputError(test_file, f"not a readable test pair file ({e})") from None
+    return Limits(n, points, h * w)
 
 
 @dataclass
@@ -124,29 +154,34 @@ def write_predictions(path: str | Path, rows: list[Mapping[str, Any]],
                       attrs: Mapping[str, Any]) -> Path:
     """Write predictions (a list of per-pair dicts) to ``path`` in one go."""
     path = Path(path)
-    M = len(rows)
-    with h5py.File(path, "w") as h:
-        h.create_dataset("pair_id", data=np.array([r["pair_id"] for r in rows], dtype=object),
-                         dtype=h5py.string_dtype())
-        T = np.stack([np.asarray(r["T_est"], np.float64) for r in rows]) if M else np.zeros(
-            (0, 4, 4))
-        h.create_dataset("T_est", data=T)
-        for name, dt in SCALARS.items():
-            if M and all(name in r for r in rows):
-                h.create_dataset(name, data=np.array([r[name] for r in rows], dtype=dt))
-        for name, dt in VLEN.items():
-            if M and all(name in r for r in rows):
-                ds = h.create_dataset(name, (M,), dtype=h5py.vlen_dtype(dt))
-                for i, r in enumerate(rows):
-                    ds[i] = np.asarray(r[name], dtype=dt).reshape(-1)
-        if M and all("img_overlap" in r for r in rows):
-            h.create_dataset("img_overlap", data=np.stack(
-                [np.asarray(r["img_overlap"], np.uint8) for r in rows]), compression="gzip")
-        h.attrs["predictions_version"] = PREDICTIONS_VERSION
-        for k, v in attrs.items():
-            h.attrs[k] = json.dumps(v, sort_keys=True, default=str) if isinstance(
-                v, (dict, list, tuple)) else v
+    with h5_output(path, partial=False) as h:  # a refused write: WriteError, no file left
+        _fill_predictions(h, rows, attrs)
     return path
+
+
+def _fill_predictions(h: h5py.File, rows: list[Mapping[str, Any]],
+                      attrs: Mapping[str, Any]) -> None:
+    M = len(rows)
+    h.create_dataset("pair_id", data=np.array([r["pair_id"] for r in rows], dtype=object),
+                     dtype=h5py.string_dtype())
+    T = np.stack([np.asarray(r["T_est"], np.float64) for r in rows]) if M else np.zeros(
+        (0, 4, 4))
+    h.create_dataset("T_est", data=T)
+    for name, dt in SCALARS.items():
+        if M and all(name in r for r in rows):
+            h.create_dataset(name, data=np.array([r[name] for r in rows], dtype=dt))
+    for name, dt in VLEN.items():
+        if M and all(name in r for r in rows):
+            ds = h.create_dataset(name, (M,), dtype=h5py.vlen_dtype(dt))
+            for i, r in enumerate(rows):
+                ds[i] = np.asarray(r[name], dtype=dt).reshape(-1)
+    if M and all("img_overlap" in r for r in rows):
+        h.create_dataset("img_overlap", data=np.stack(
+            [np.asarray(r["img_overlap"], np.uint8) for r in rows]), compression="gzip")
+    h.attrs["predictions_version"] = PREDICTIONS_VERSION
+    for k, v in attrs.items():
+        h.attrs[k] = json.dumps(v, sort_keys=True, default=str) if isinstance(
+            v, (dict, list, tuple)) else v
 
 
 def _int_attr(path: Path, h: h5py.File, name: str, default: int | None) -> int | None:
@@ -161,6 +196,88 @@ def _int_attr(path: Path, h: h5py.File, name: str, default: int | None) -> int |
     if not np.isfinite(as_float) or as_float != int(as_float):
         raise InputError(path, f"attribute {name}={v!r} is not an integer")
     return int(as_float)
+
+
+def _check_members(path: Path, h: h5py.File) -> None:
+    """Every member of the file's root is its own data: no soft or external link, no
+    external storage, no virtual dataset (which would read other files, that can change while
+    the submitted file's checksum stays the same). Checked without following a link."""
+    for name in h:
+        link = h.get(name, getlink=True)
+        if not isinstance(link, h5py.HardLink):
+            where = getattr(link, "filename", None) or getattr(link, "path", "")
+            raise InputError(path, f"{name}: a {type(link).__name__} (to {where}); a "
+                                   "predictions file holds its own data, links are refused")
+        obj = h[name]
+        if isinstance(obj, h5py.Dataset):
+            if obj.is_virtual:
+                raise InputError(path, f"{name}: a virtual dataset (reads other files); "
+                                       "refused")
+            if obj.external:
+                raise InputError(path, f"{name}: stored in external files; refused")
+
+
+def _numeric(path: Path, name: str, ds: h5py.Dataset, kinds: str = "fiu") -> None:
+    if ds.dtype.kind not in kinds:
+        raise InputError(path, f"{name}: dtype {ds.dtype} is not numeric (numbers are stored "
+                               "as numbers, not text)")
+
+
+def _check_layout(path: Path, h: h5py.File, limits: Limits) -> int:
+    """Shapes and dtypes of the fields, from the metadata only, against ``limits``; returns
+    M, the number of predicted pairs."""
+    for name in ("pair_id", "T_est"):
+        if name not in h:
+            raise InputError(path, f"not a predictions file: no {name!r} dataset")
+        if not isinstance(h[name], h5py.Dataset):
+            raise InputError(path, f"{name}: not a dataset")
+    ids = h["pair_id"]
+    if ids.ndim != 1:
+        raise InputError(path, f"pair_id has shape {ids.shape}, expected (M,)")
+    M = int(ids.shape[0])
+    if limits.pairs is not None and M > limits.pairs:
+        raise InputError(path, f"pair_id declares {M} pairs; the test set has {limits.pairs}")
+    if h5py.check_string_dtype(ids.dtype) is None and ids.dtype.kind not in "SU":
+        raise InputError(path, f"pair_id: dtype {ids.dtype}, expected strings")
+    if ids.dtype.kind in "SU" and ids.dtype.itemsize > MAX_ID_BYTES:
+        raise InputError(path, f"pair_id: strings of {ids.dtype.itemsize} bytes; a pair id "
+                               f"has at most {MAX_ID_BYTES}")
+    T = h["T_est"]
+    if T.shape != (M, 4, 4):
+        raise InputError(path, f"T_est has shape {T.shape}, expected ({M}, 4, 4)")
+    _numeric(path, "T_est", T)
+    for name in [*SCALARS, "img_overlap", *VLEN]:
+        if name not in h:
+            continue
+        ds = h[name]
+        if not isinstance(ds, h5py.Dataset):
+            raise InputError(path, f"{name}: not a dataset")
+        base = h5py.check_vlen_dtype(ds.dtype)
+        if name in VLEN:
+            per_pair = (limits.points or 0) * (2 if name == "corr_uv" else 1)
+            if ds.ndim == 2 and ds.shape[0] == M and base is None:
+                if limits.points is not None and ds.shape[1] > per_pair:
+                    raise InputError(path, f"{name}: {ds.shape[1]} values per pair; a test "
+                                           f"pair has {limits.points} points")
+                _numeric(path, name, ds, "fiub")
+            elif ds.shape != (M,) or base is None:
+                raise InputError(path, f"{name}: shape {ds.shape} of {ds.dtype}, expected "
+                                       f"({M},) variable-length arrays")
+            elif base.kind not in "fiub":
+                raise InputError(path, f"{name}: entries of dtype {base} are not numeric")
+            continue
+        if name == "img_overlap":
+            if ds.ndim != 3 or ds.shape[0] != M:
+                raise InputError(path, f"img_overlap: shape {ds.shape}, expected ({M}, h, w)")
+            if limits.pixels is not None and ds.shape[1] * ds.shape[2] > limits.pixels:
+                raise InputError(path, f"img_overlap: a {ds.shape[1]}x{ds.shape[2]} grid is "
+                                       "larger than the test images")
+            _numeric(path, name, ds, "iub")
+            continue
+        if ds.shape != (M,):
+            raise InputError(path, f"{name}: malformed (shape {ds.shape}, expected ({M},))")
+        _numeric(path, name, ds, "fiub")
+    return M
 
 
 def _read_field(path: Path, h: h5py.File, name: str, M: int) -> Any:
@@ -206,9 +323,16 @@ def _read_field(path: Path, h: h5py.File, name: str, M: int) -> Any:
         raise InputError(path, f"{name}: malformed ({e})") from None
 
 
-def read_predictions(path: str | Path) -> Predictions:
-    """Read and validate a predictions file; errors name the file, the field and the problem."""
+def read_predictions(path: str | Path, limits: Limits | None = None) -> Predictions:
+    """Read and validate a predictions file; errors name the file, the field and the problem.
+
+    Read defensively (a submission is data from outside): links, external storage and virtual
+    datasets are refused, and every field's shape and dtype is checked against ``limits``
+    (the test set's, :func:`limits_of`) from the metadata before any data is read. A ``T_est``
+    entirely NaN is "no estimate"; any other non-finite entry makes the pose malformed
+    (scored as a failure counted by reason, :mod:`corri2p.eval.score`)."""
     path = Path(path)
+    limits = limits or Limits()
     if not path.is_file():
         raise InputError(path, "no such predictions file")
     try:
@@ -216,9 +340,8 @@ def read_predictions(path: str | Path) -> Predictions:
     except OSError:
         raise InputError(path, "not an HDF5 file") from None
     with h:
-        for name in ("pair_id", "T_est"):
-            if name not in h:
-                raise InputError(path, f"not a predictions file: no {name!r} dataset")
+        _check_members(path, h)
+        _check_layout(path, h, limits)
         version = _int_attr(path, h, "predictions_version", PREDICTIONS_VERSION)
         if version != PREDICTIONS_VERSION:
             raise InputError(path, f"predictions_version {version}; this corri2p reads "
@@ -233,10 +356,11 @@ def read_predictions(path: str | Path) -> Predictions:
         if len(set(ids)) != len(ids):
             raise InputError(path, "duplicate pair ids")
         M = len(ids)
-        finite = np.isfinite(T).all(axis=(1, 2))
+        estimated = ~np.isnan(T).all(axis=(1, 2))  # all NaN: no estimate (other: malformed)
         fields = {name: _read_field(path, h, name, M)
                   for name in [*SCALARS, "img_overlap", *VLEN] if name in h}
-        valid = (fields.pop("valid").astype(bool) & finite) if "valid" in fields else finite
+        valid = (fields.pop("valid").astype(bool) & estimated) if "valid" in fields else \
+            estimated
         extra: dict[str, Any] = fields
         if ("corr_uv" in extra) != ("corr_point_index" in extra):
             raise InputError(path, "corr_uv and corr_point_index come together")

@@ -34,12 +34,18 @@ import pandas as pd
 from .. import jsonio
 from ..errors import Corri2pError, InputError
 from ..filehash import sha256_file
-from .predictions import checked_test_set, read_predictions
+from ..locks import folder_lock
+from ..logs import get_logger
+from ..safewrite import atomic_text
+from .predictions import checked_test_set, limits_of, read_predictions
 from .score import Scores, score_predictions
 
 __all__ = ["Entry", "load_entries", "save_entries", "read_run", "write_run", "submit",
            "submission_groups", "protocol_of", "SOURCES", "TIMINGS", "merge_entries",
-           "keep_timings", "same_results", "remove_entries"]
+           "keep_timings", "same_results", "remove_entries", "check_name",
+           "submission_attrs"]
+
+log = get_logger(__name__)
 
 SOURCES = ("method", "submission")
 RESULTS = "results.json"
@@ -85,15 +91,13 @@ def save_entries(folder: str | Path, entries: list[Entry]) -> Path:
                        "test_set": e.test_set, "summary": e.scores.summary,
                        "curves": _curves_to_json(e.scores.curves), "attrs": e.attrs,
                        "predictions": e.predictions, "info": e.info}
-        e.scores.per_pair.to_csv(folder / "per_pair" / f"{e.name}.csv", index=False,
-                                 float_format="%.6g")
+        atomic_text(folder / "per_pair" / f"{e.name}.csv",
+                    e.scores.per_pair.to_csv(index=False, float_format="%.6g"))
     path = folder / RESULTS
     before = jsonio.loads(path.read_text(), path) if path.is_file() else {}
     for name in set(before) - set(doc):  # only the tables this file listed
         (folder / "per_pair" / f"{name}.csv").unlink(missing_ok=True)
-    tmp = path.with_name(path.name + ".partial")
-    tmp.write_text(jsonio.dumps(doc, indent=1))
-    tmp.replace(path)
+    atomic_text(path, jsonio.dumps(doc, indent=1))
     return path
 
 
@@ -186,9 +190,25 @@ def load_entries(folder: str | Path) -> list[Entry]:
         curves = jsonio.nan_for_null(d.get("curves", {}))
         scores = Scores(pd.read_csv(csv), jsonio.nan_for_null(d["summary"]),
                         {k: np.asarray(v, dtype=float) for k, v in curves.items()})
+        attrs = d.get("attrs", {})
+        if d["source"] == "submission":  # recorded by an older suite: only what reads back
+            attrs = _readable_attrs(path, name, attrs)
         out.append(Entry(name, d["label"], d["source"], tuple(d["groups"]), d["test_set"],
-                         scores, d.get("attrs", {}), d.get("predictions", ""),
-                         d.get("info", {})))
+                         scores, attrs, d.get("predictions", ""), d.get("info", {})))
+    return out
+
+
+def _readable_attrs(path: Path, name: str, attrs: Any) -> dict[str, Any]:
+    """A recorded submission's attributes that :func:`submission_attrs` accepts; one it
+    refuses (stored by an older suite) is left out, saying so, so that it breaks no table."""
+    if not isinstance(attrs, dict):
+        return {}
+    out = {}
+    for k, v in attrs.items():
+        try:
+            out.update(submission_attrs(path, {k: v}))
+        except InputError as e:
+            log.warning("%s: submission %r: %s; left out of the tables", path, name, e.problem)
     return out
 
 
@@ -199,11 +219,7 @@ def read_run(folder: str | Path) -> dict[str, Any]:
 
 
 def write_run(folder: str | Path, run: dict[str, Any]) -> Path:
-    path = Path(folder) / RUN
-    tmp = path.with_name(path.name + ".partial")
-    tmp.write_text(jsonio.dumps(run, indent=2))
-    tmp.replace(path)
-    return path
+    return atomic_text(Path(folder) / RUN, jsonio.dumps(run, indent=2))
 
 
 def protocol_of(test_file: str | Path, dataset: str, profile: str) -> dict[str, Any]:
@@ -233,13 +249,77 @@ def submission_groups(fields: set[str], attrs: dict[str, Any]) -> tuple[str, ...
     return tuple(groups)
 
 
+NAME_MAX = 100  # characters of a submission's name (its label in the tables)
+SLUG_MAX = 64  # characters of its slug (its row key and file names)
+TEXT_ATTR_MAX = 200  # characters of a text attribute kept in results.json
+# the attributes of a predictions file that the tables read as numbers, with their bounds
+NUMERIC_ATTRS = {"num_params": (0.0, 1e13), "size_mb": (0.0, 1e7), "gflops": (0.0, 1e9),
+                 "peak_memory_mb": (0.0, 1e9), "num_points": (1.0, 1e9),
+                 "grid_stride": (1.0, 1e4), "predictions_version": (1.0, 1e3)}
+TEXT_ATTRS = ("method", "network", "device", "label", "family", "protocol", "pipeline")
+
+
+def check_name(name: str) -> str:
+    """A submission's ``--name``, checked: printable text of at most :data:`NAME_MAX`
+    characters (any script), at least one letter or digit; a line break or control character
+    is refused in one line (it would split a table row). Returns it stripped."""
+    import unicodedata
+
+    text = name.strip()
+    bad = [c for c in text if unicodedata.category(c) in ("Cc", "Cf", "Zl", "Zp")]
+    if bad:
+        raise Corri2pError(f"--name {name!r}: holds a line break or control character "
+                           f"({bad[0]!r}); a name is one line of text")
+    if len(text) > NAME_MAX:
+        raise Corri2pError(f"--name: {len(text)} characters; a name has at most {NAME_MAX}")
+    if not any(c.isalnum() for c in text):
+        raise Corri2pError(f"--name {name!r}: needs at least one letter or digit")
+    return text
+
+
 def _slug(name: str) -> str:
+    """The row key and file name of a submission: its name in ``[a-z0-9_]``; a name with no
+    Latin letter or digit (another script), or one too long, is keyed by a hash of itself."""
+    import hashlib
     import re
 
     slug = re.sub(r"[^a-z0-9]+", "_", name.lower()).strip("_")
+    digest = hashlib.blake2b(name.encode(), digest_size=4).hexdigest()
     if not slug:
-        raise Corri2pError(f"--name {name!r}: needs at least one letter or digit")
+        return f"submission_{digest}"
+    if len(slug) > SLUG_MAX:
+        return f"{slug[:SLUG_MAX - 9].rstrip('_')}_{digest}"
     return slug
+
+
+def submission_attrs(path: str | Path, attrs: dict[str, Any]) -> dict[str, Any]:
+    """The attributes of a submitted file that are stored with its row, typed and bounded:
+    the numbers the tables read (:data:`NUMERIC_ATTRS`) must be finite numbers within their
+    bounds (refused in one line otherwise: a text where a number belongs would break every
+    later page); other attributes are kept when they are booleans, finite numbers or text of
+    at most :data:`TEXT_ATTR_MAX` printable characters, and left out otherwise."""
+    import math
+    import re
+
+    out: dict[str, Any] = {}
+    for k, v in attrs.items():
+        if k in MACHINE_ATTRS or not re.fullmatch(r"[A-Za-z0-9_.-]{1,64}", str(k)):
+            continue
+        if k in NUMERIC_ATTRS:
+            lo, hi = NUMERIC_ATTRS[k]
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise InputError(path, f"attribute {k}={v!r} is not a number")
+            if not (math.isfinite(v) and lo <= v <= hi):
+                raise InputError(path, f"attribute {k}={v!r} is out of range [{lo:g}, {hi:g}]")
+            out[k] = v
+        elif isinstance(v, bool) or (isinstance(v, (int, float)) and math.isfinite(v)):
+            out[k] = v
+        elif isinstance(v, str) and len(v) <= TEXT_ATTR_MAX and v.isprintable():
+            out[k] = v
+        elif k in TEXT_ATTRS:
+            raise InputError(path, f"attribute {k}: not one line of text of at most "
+                                   f"{TEXT_ATTR_MAX} characters")
+    return out
 
 
 def submit(folder: str | Path, predictions: str | Path, test_file: str | Path, name: str,
@@ -255,11 +335,12 @@ def submit(folder: str | Path, predictions: str | Path, test_file: str | Path, n
     another test set. ``reserved``: names taken by methods (a submission cannot take one).
     """
     folder, predictions, test_file = Path(folder), Path(predictions), Path(test_file)
+    name = check_name(name)
     slug = _slug(name)
     if slug in reserved:
         raise Corri2pError(f"--name {name!r}: {slug!r} is the name of a shipped method; "
                            "choose another")
-    pred = read_predictions(predictions)
+    pred = read_predictions(predictions, limits_of(test_file))
     want = checked_test_set(test_file)
     have = pred.attrs.get("test_set")
     if have is None:
@@ -269,6 +350,14 @@ def submit(folder: str | Path, predictions: str | Path, test_file: str | Path, n
         raise InputError(predictions, f"made on another test set (test_set {str(have)[:12]}..., "
                                       f"{test_file} is {want[:12]}...): predict the pairs of "
                                       "this test file")
+    # one writer at a time (corri2p.locks): a concurrent submission waits, then adds its row
+    with folder_lock(folder, "adding a submission"):
+        return _record(folder, predictions, test_file, name, slug, overwrite, pred, want)
+
+
+def _record(folder: Path, predictions: Path, test_file: Path, name: str, slug: str,
+            overwrite: bool, pred: Any, want: str) -> Entry:
+    """Score ``pred`` and add its entry and record to ``folder`` (its lock held)."""
     run = read_run(folder)
     if (run and "test_set" not in run) or (not (folder / RESULTS).is_file()
                                            and any(folder.glob("table*.csv"))):
@@ -293,10 +382,9 @@ def submit(folder: str | Path, predictions: str | Path, test_file: str | Path, n
     # a harness run on the first n test pairs: a submission is scored on the same n
     scores = score_predictions(pred, test_file, int(run.get("max_test_pairs") or 0) or None)
     fields = set(pred.extra)
-    attrs = {k: v for k, v in pred.attrs.items() if isinstance(v, (str, int, float, bool))}
+    attrs = submission_attrs(predictions, pred.attrs)
     checksum = sha256_file(predictions)
     date = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-    attrs = {k: v for k, v in attrs.items() if k not in MACHINE_ATTRS}
     entry = Entry(slug, name, "submission", submission_groups(fields, attrs), want, scores,
                   attrs, str(predictions), {"checksum": checksum, "date": date,
                                             "protocol": {k: mine.get(k) for k in
@@ -313,5 +401,5 @@ def submit(folder: str | Path, predictions: str | Path, test_file: str | Path, n
     log.append({"name": slug, "label": name, "predictions_sha256": checksum, "date": date,
                 "test_set": want, "predictions": predictions.name,
                 "groups": list(entry.groups)})
-    log_path.write_text(jsonio.dumps(log, indent=2))
+    atomic_text(log_path, jsonio.dumps(log, indent=2))
     return entry

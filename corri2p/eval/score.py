@@ -26,7 +26,7 @@ from .. import metrics
 from ..data.pairs import PairFile
 from ..errors import InputError
 from ..geometry import scale_intrinsics
-from .predictions import Predictions, checked_test_set, read_predictions
+from .predictions import Predictions, checked_test_set, limits_of, read_predictions
 
 __all__ = ["Scores", "score_predictions", "score_file", "TAU1", "TAU2"]
 
@@ -237,5 +237,6 @@ def _overlap_and_matching(f: PairFile, memo: dict[Any, Any], pred: Predictions,
 
 
 def score_file(predictions: str | Path, test_file: str | Path) -> Scores:
-    """Read a predictions file and score it against a test pair file."""
-    return score_predictions(read_predictions(predictions), test_file)
+    """Read a predictions file (bounded by the test set, :func:`limits_of`) and score it
+    against a test pair file."""
+    return score_predictions(read_predictions(predictions, limits_of(test_file)), test_file)

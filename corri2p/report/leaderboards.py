@@ -20,7 +20,10 @@ from typing import Any
 from .. import jsonio
 from ..errors import Corri2pError
 from ..eval.results import load_entries, read_run
+from ..locks import folder_lock
+from ..safewrite import atomic_text
 from ..settings import leaderboards_dir
+from .escape import csv_cells, md_label
 from .figures import FIGURES, fig_histograms, fig_matching_recall, fig_registration_recall
 from .rows import MethodResult, rows_of
 from .tables import TABLES, Table, build_tables, card
@@ -42,10 +45,12 @@ def write_table(table: Table, out: Path, protocol: dict[str, Any]) -> list[Path]
     """``<name>.csv`` (every column, 6 significant digits) and ``<name>.md`` (the protocol
     card, the headline columns, the note)."""
     csv, md = out / f"{table.name}.csv", out / f"{table.name}.md"
-    table.csv.to_csv(csv, index=False, float_format="%.6g")
+    atomic_text(csv, csv_cells(table.csv).to_csv(index=False, float_format="%.6g"))
     title = TABLES.get(table.name, table.name)
     if len(table.md):
         shown = table.md.map(lambda v: v.replace("|", "\\|") if isinstance(v, str) else v)
+        if "method" in table.md:  # a row's label: text from outside (a submission's name)
+            shown["method"] = table.md["method"].map(md_label)
         body = shown.to_markdown(index=False, disable_numparse=True)
         evaluations = list(table.csv["evaluation"]) if "evaluation" in table.csv else ()
         text = (f"# {title}\n\n{card(protocol, _points_card(table, protocol), evaluations)}"
@@ -53,14 +58,19 @@ def write_table(table: Table, out: Path, protocol: dict[str, Any]) -> list[Path]
                 f"{table.note} All columns: [{csv.name}]({csv.name}).\n")
     else:
         text = f"# {title}\n\n_no method of this table was run_\n"
-    md.write_text(text)
+    atomic_text(md, text)
     return [csv, md]
 
 
 def write_leaderboards(folder: str | Path, examples: int = 3) -> list[Path]:
     """Write every table, figure and index of the leaderboard folder ``folder`` from its
-    scored results (see module doc); return the files written."""
-    out = Path(folder)
+    scored results (see module doc), holding its lock (:mod:`corri2p.locks`: a concurrent
+    submission or run waits); return the files written."""
+    with folder_lock(folder, "writing its tables"):
+        return _write_leaderboards(Path(folder), examples)
+
+
+def _write_leaderboards(out: Path, examples: int) -> list[Path]:
     entries = load_entries(out)
     if not entries:
         raise Corri2pError(f"{out}: no scored results (results.json): run benchmark/run.py, or "
@@ -104,10 +114,11 @@ def publish(root: Path) -> list[Path]:
     from .page import write_page
     from .readme import update_readme
 
-    written = [write_root_index(root), write_page(root)]
-    readme = root.resolve().parent / "README.md"
-    if readme.is_file() and update_readme(readme, root):
-        written.append(readme)
+    with folder_lock(root, "writing the page"):
+        written = [write_root_index(root), write_page(root)]
+        readme = root.resolve().parent / "README.md"
+        if readme.is_file() and update_readme(readme, root):
+            written.append(readme)
     return written
 
 
@@ -126,7 +137,8 @@ def _write_index(out: Path, written: list[Path], protocol: dict[str, Any],
     if submitted:
         lines += ["Submitted results (outside predictions files scored on this test set, "
                   "marked `[submitted]` in the tables; [submissions.json](submissions.json)): "
-                  + ", ".join(f"{r.spec.label} (`{r.spec.name}`)" for r in submitted) + ".", ""]
+                  + ", ".join(f"{md_label(r.spec.label)} (`{r.spec.name}`)" for r in submitted)
+                  + ".", ""]
     if stale:
         lines += [f"Left out: {', '.join(f'`{n}`' for n in stale)}, scored on another test set "
                   "than this run's (submit them again on this one).", ""]
@@ -156,7 +168,7 @@ def _write_index(out: Path, written: list[Path], protocol: dict[str, Any],
         lines += [f"- `method.{k}`: `{jsonio.dumps(v)}`" for k, v in sorted(meth_over.items())]
         lines.append("")
     path = out / "README.md"
-    path.write_text("\n".join(lines))
+    atomic_text(path, "\n".join(lines))
     return path
 
 
@@ -174,5 +186,5 @@ def write_root_index(root: Path) -> Path:
     if perf.is_dir():
         lines += ["", "## Performance", ""]
         lines += [f"- [{p.stem}](perf/{p.name})" for p in sorted(perf.glob("*.md"))]
-    (root / "README.md").write_text("\n".join(lines) + "\n")
+    atomic_text(root / "README.md", "\n".join(lines) + "\n")
     return root / "README.md"

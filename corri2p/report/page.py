@@ -16,7 +16,10 @@ from typing import Any
 import pandas as pd
 
 from .. import jsonio
+from ..errors import Corri2pError
 from ..eval.results import load_entries, read_run
+from ..logs import get_logger
+from ..safewrite import atomic_text
 from .figures import FIGURES
 from .rows import rows_of
 from .tables import TABLES, build_tables, card
@@ -24,6 +27,8 @@ from .tables import TABLES, build_tables, card
 __all__ = ["write_page", "write_folder_page", "PAGE"]
 
 PAGE = "index.html"
+
+log = get_logger(__name__)
 
 _STYLE = """
 body { font: 14px/1.45 system-ui, sans-serif; margin: 0 auto; max-width: 1280px;
@@ -162,6 +167,22 @@ def _folder_section(folder: Path, root: Path) -> str:
     return "\n".join(parts)
 
 
+# what a folder that does not read back can raise (edited by hand, written by a newer suite)
+UNREADABLE = (Corri2pError, ValueError, KeyError, TypeError, OSError)
+
+
+def _readable_section(folder: Path, root: Path) -> str:
+    """:func:`_folder_section`, or a line saying why the folder cannot be shown: one folder
+    that does not read back never breaks the page of the others."""
+    try:
+        return _folder_section(folder, root)
+    except UNREADABLE as e:
+        log.warning("%s: left out of %s: its results do not read back (%s)", folder,
+                    root / PAGE, e)
+        return (f'<h2 id="{_e(folder.name)}">{_e(folder.name)}</h2>'
+                f'<p class="card">Its results could not be read: {_e(e)}</p>')
+
+
 def write_page(root: str | Path) -> Path:
     """Write ``root/index.html`` for every leaderboard folder under ``root`` (a folder with a
     README.md; ``perf`` is left out)."""
@@ -180,7 +201,7 @@ def write_folder_page(folder: str | Path) -> Path:
 
 def _write(root: Path, folders: list[Path]) -> Path:
     nav = " ".join(f'<a href="#{_e(d.name)}">{_e(d.name)}</a>' for d in folders)
-    body = "\n".join(_folder_section(d, root) for d in folders)
+    body = "\n".join(_readable_section(d, root) for d in folders)
     text = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8">
 <meta name="viewport" content="width=device-width, initial-scale=1">
@@ -198,5 +219,5 @@ Highlighted rows are outside results submitted with
 </body></html>
 """
     path = root / PAGE
-    path.write_text(text)
+    atomic_text(path, text)
     return path

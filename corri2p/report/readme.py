@@ -12,6 +12,8 @@ from pathlib import Path
 
 from ..eval.results import load_entries, read_run
 from ..textblock import replace_block
+from .escape import md_label, md_text
+from .page import UNREADABLE
 from .rows import rows_of
 from .tables import fmt_num, fmt_pct
 
@@ -39,7 +41,7 @@ def _folder_block(folder: Path, rel: str) -> list[str]:
         p, a = s["paper"], s["all_pairs"]
         succ = (f"{fmt_num(p['rte_mean'])} m / {fmt_num(p['rre_mean'])}°"
                 if p["success_rate"] > 0 else "n/a")
-        label = r.spec.label.replace("|", "\\|")
+        label = md_label(r.spec.label)
         lines.append(f"| {label} | {r.spec.protocol} | {r.spec.network or 'n/a'} | "
                      f"{fmt_pct(p['success_rate'])} | "
                      f"{fmt_pct(a['accuracy'])} | {succ} | {fmt_num(s['rte_median'])} m / "
@@ -57,7 +59,11 @@ def results_block(root: str | Path) -> str:
         if not (d / "README.md").is_file():
             continue
         if (d / "results.json").is_file():
-            lines += _folder_block(d, f"{root.name}/{d.name}")
+            try:
+                lines += _folder_block(d, f"{root.name}/{d.name}")
+            except UNREADABLE as e:  # one folder that does not read back breaks no other
+                lines += [f"**{d.name}**: its results could not be read ({md_text(str(e))}).",
+                          ""]
         else:
             older.append(d.name)
     if older:

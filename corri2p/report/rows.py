@@ -9,6 +9,7 @@ from typing import Any
 
 from ..eval.results import Entry
 from ..eval.score import Scores
+from .escape import SUBMITTED, legend_text
 
 __all__ = ["RowSource", "MethodResult", "PROTOCOL_ORDER", "split_name", "legend_label",
            "method_display", "network_text", "rows_of"]
@@ -41,7 +42,8 @@ def legend_label(r: MethodResult) -> str:
     """A row's label in a figure legend: ``CorrI2P (official)`` under a protocol other than
     ``corrected``."""
     proto = r.spec.protocol
-    return r.spec.label if proto == "corrected" else f"{r.spec.label} ({proto})"
+    label = legend_text(r.spec.label)
+    return label if proto == "corrected" else f"{label} ({proto})"
 
 
 def method_display() -> dict[str, dict[str, Any]]:
@@ -107,7 +109,7 @@ def rows_of(entries: list[Entry], test_set: str | None, protocol: dict[str, Any]
         label = d.get("label", e.label)
         table = d.get("rows", {})
         if e.source == "submission":
-            label = f"{e.label} [submitted]"
+            label = f"{e.label}{SUBMITTED}"
             table = {"table5": {"pc": label, "img": label}}
         elif not d:
             table = {"table5": {"pc": label, "img": label}}
