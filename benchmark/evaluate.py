@@ -5,6 +5,7 @@ and optionally put it on a leaderboard.
     python benchmark/evaluate.py --predictions FILE --data OUT [--out DIR]
     python benchmark/evaluate.py --predictions FILE --data OUT --name "My method"
         --submit leaderboards/<dataset> [--overwrite] [--trust-unverified]
+    python benchmark/evaluate.py --compare A B --leaderboard leaderboards/<dataset> [--json F]
 
 Without --submit it writes DIR/summary.json and DIR/per_pair.csv (DIR defaults to the
 predictions file's folder) and prints the headline numbers of both averaging schemes. With
@@ -15,6 +16,11 @@ another test set (its test_set attribute) is refused, and so is a test file whos
 test_set attribute disagrees with its pairs and poses (changed after the prep). A prepared
 folder is verified against its manifest first (as benchmark/run.py does); a folder or test file
 without one is refused unless --trust-unverified says it is meant.
+
+With --compare it compares two rows of a leaderboard folder (methods, e.g. corri2p and
+grid_cls_epnp@official, or submissions, by name) on their common test pairs: per success
+threshold the difference of their rates with a paired bootstrap 95 % interval, and an exact
+McNemar test on the pairs where they disagree (corri2p.metrics.paired).
 """
 
 from __future__ import annotations
@@ -34,6 +40,23 @@ def _print_summary(path: Path, summary: dict) -> None:
     print(f"  all pairs: RTE {a['rte_mean']:.2f} +- {a['rte_std']:.2f} m, "
           f"RRE {a['rre_mean']:.2f} +- {a['rre_std']:.2f} deg, "
           f"accuracy (RTE<2 m, RRE<5 deg) {a['accuracy']:.1%}")
+
+
+def _compare(args: argparse.Namespace) -> dict:
+    from corri2p import jsonio
+    from corri2p.eval.compare import compare_rows, format_comparison
+    from corri2p.safewrite import atomic_text
+
+    if args.leaderboard is None:
+        raise Corri2pError("--compare needs --leaderboard DIR (the folder holding both rows)")
+    a, b = args.compare
+    result = compare_rows(args.leaderboard, a, b)
+    print(format_comparison(a, b, result))
+    doc = {"a": a, "b": b, "leaderboard": str(args.leaderboard),
+           **{flag: c.as_dict() for flag, c in result.items()}}
+    if args.json:
+        atomic_text(args.json, jsonio.dumps(doc, indent=2))
+    return doc
 
 
 def _verify_data(test_file: Path, trust_unverified: bool) -> None:
@@ -66,9 +89,13 @@ def main(argv: list[str] | None = None) -> dict:
     from corri2p.safewrite import atomic_text
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--predictions", required=True, type=Path)
-    p.add_argument("--data", required=True, type=Path,
+    p.add_argument("--predictions", type=Path)
+    p.add_argument("--data", type=Path,
                    help="prepared folder (holding test.h5) or a test pair file")
+    p.add_argument("--compare", nargs=2, metavar=("A", "B"),
+                   help="compare two rows of --leaderboard on their common pairs")
+    p.add_argument("--leaderboard", type=Path, help="with --compare: the leaderboard folder")
+    p.add_argument("--json", type=Path, help="with --compare: also write the result as JSON")
     p.add_argument("--out", type=Path, help="where to write summary.json and per_pair.csv")
     p.add_argument("--submit", type=Path, help="a leaderboard folder to add the row to")
     p.add_argument("--name", help="the row's name in the tables (with --submit)")
@@ -76,6 +103,11 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--trust-unverified", action="store_true",
                    help="score against a test file that has no prep manifest to verify it by")
     args = p.parse_args(argv)
+    if args.compare:
+        return _compare(args)
+    if args.predictions is None or args.data is None:
+        raise Corri2pError("--predictions and --data are required (or --compare A B "
+                           "--leaderboard DIR)")
     test_file = args.data / "test.h5" if args.data.is_dir() else args.data
     if not test_file.exists():
         raise InputError(test_file, "no test pair file (run the prep step first)")
