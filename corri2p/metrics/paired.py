@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["PairedComparison", "paired_diff_ci", "mcnemar_exact", "compare_paired"]
+__all__ = ["PairedComparison", "paired_diff_ci", "mcnemar_exact", "compare_paired",
+           "paired_mean_diff_ci", "mean_ci"]
 
 
 def _flags(a: Any, b: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -112,3 +113,39 @@ def compare_paired(a: Any, b: Any, level: float = 0.95, n_boot: int = 10000, see
     return PairedComparison(P, rate_a, rate_b, rate_a - rate_b, lo, hi,
                             int((fa & ~fb).sum()), int((~fa & fb).sum()),
                             mcnemar_exact(fa, fb), level)
+
+
+def paired_mean_diff_ci(x: Any, y: Any, level: float = 0.95, n_boot: int = 10000,
+                        seed: int = 0) -> tuple[float, float, float]:
+    """``mean(x - y)`` of paired real values and its paired percentile bootstrap interval
+    (the same resampled pairs for both; pairs where either is not finite left out):
+    ``(diff, lo, hi)``, NaNs for no pair."""
+    x = np.asarray(x, dtype=np.float64).reshape(-1)
+    y = np.asarray(y, dtype=np.float64).reshape(-1)
+    if x.shape != y.shape:
+        raise ValueError(f"paired values need the same pairs: {x.size} and {y.size}")
+    d = (x - y)[np.isfinite(x) & np.isfinite(y)]
+    if d.size == 0:
+        return float("nan"), float("nan"), float("nan")
+    return (float(d.mean()), *_mean_ci(d, level, n_boot, seed))
+
+
+def mean_ci(x: Any, level: float = 0.95, n_boot: int = 10000, seed: int = 0
+            ) -> tuple[float, float, float]:
+    """``mean(x)`` over the finite values and its percentile bootstrap interval:
+    ``(mean, lo, hi)``, NaNs for none."""
+    x = np.asarray(x, dtype=np.float64).reshape(-1)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return float("nan"), float("nan"), float("nan")
+    return (float(x.mean()), *_mean_ci(x, level, n_boot, seed))
+
+
+def _mean_ci(d: np.ndarray, level: float, n_boot: int, seed: int) -> tuple[float, float]:
+    rng = np.random.default_rng(seed)
+    means = np.empty(n_boot)
+    for start in range(0, n_boot, 1000):  # 1000 resamples at a time: bounded memory
+        idx = rng.integers(0, d.size, size=(min(1000, n_boot - start), d.size))
+        means[start:start + len(idx)] = d[idx].mean(axis=1)
+    lo, hi = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
+    return float(lo), float(hi)

@@ -23,6 +23,7 @@ from ..eval.results import load_entries, read_run
 from ..locks import folder_lock
 from ..safewrite import atomic_text
 from ..settings import leaderboards_dir
+from .claims import write_claims
 from .escape import csv_cells, md_label
 from .figures import FIGURES, fig_histograms, fig_matching_recall, fig_registration_recall
 from .rows import MethodResult, rows_of
@@ -83,6 +84,8 @@ def _write_leaderboards(out: Path, examples: int) -> list[Path]:
     written: list[Path] = []
     for table in build_tables(results, protocol):
         written += write_table(table, out, protocol)
+    shown = {r.spec.name for r in results}  # (rows of another test set left out)
+    written += write_claims(out, [e for e in entries if e.name in shown], protocol["dataset"])
     for fig in (fig_registration_recall(results, out / "fig6_registration_recall.png"),
                 fig_matching_recall(results, out / "fig7_matching_recall.png"),
                 fig_histograms(results, out / "fig8_error_histograms.png")):
@@ -153,6 +156,8 @@ def _write_index(out: Path, written: list[Path], protocol: dict[str, Any],
     for name, title in TABLES.items():
         if f"{name}.md" in names:
             lines.append(f"- [{title}]({name}.md) ([CSV]({name}.csv))")
+    if "claims.md" in names:
+        lines.append("- [The paper's claims, checked](claims.md) ([CSV](claims.csv))")
     lines += ["", "## Figures", ""]
     for name, title in FIGURES.items():
         if name in names:

@@ -159,6 +159,13 @@ def _folder_section(folder: Path, root: Path) -> str:
                       _table_html(table.md, f"{name}-{table.name}", marks),
                       f'<p class="note">{_inline_md(table.note)} All columns: '
                       f'<a href="{href}{table.name}.csv">{table.name}.csv</a>.</p>']
+    claims = folder / "claims.csv"
+    if claims.is_file() and claims.stat().st_size > 1:
+        df = pd.read_csv(claims)[["source", "claim", "protocol", "measured", "verdict"]]
+        parts += ["<h3>The paper's claims, checked</h3>", _table_html(df, f"{name}-claims"),
+                  f'<p class="note">Per protocol, the measured difference with its paired '
+                  f'bootstrap 95 % interval and the verdict; <a href="{href}claims.md">'
+                  f'claims.md</a>, <a href="{href}claims.csv">claims.csv</a>.</p>']
     for fig, title in FIGURES.items():
         if (folder / fig).is_file():
             src = (folder / fig).relative_to(root).as_posix()

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from ..eval.results import load_entries, read_run
 from ..textblock import replace_block
+from .claims import check_claims, summary_line
 from .escape import md_label, md_text
 from .page import UNREADABLE
 from .rows import rows_of
@@ -46,7 +47,16 @@ def _folder_block(folder: Path, rel: str) -> list[str]:
                      f"{fmt_pct(p['success_rate'])} | "
                      f"{fmt_pct(a['accuracy'])} | {succ} | {fmt_num(s['rte_median'])} m / "
                      f"{fmt_num(s['rre_median'])}° |")
-    return lines + [""]
+    lines.append("")
+    if (folder / "claims.md").is_file():
+        shown = {r.spec.name for r in results}
+        verdicts = check_claims([e for e in entries if e.name in shown])
+        held = [v for v in verdicts if v.verdict in ("holds", "reversed")]
+        lines += [f"The paper's claims ([{rel}/claims.md]({rel}/claims.md)): "
+                  f"{summary_line(verdicts)}"
+                  + (": " + "; ".join(f"{md_text(v.claim.text)} ({v.protocol}): {v.verdict}"
+                                      for v in held) if held else "") + ".", ""]
+    return lines
 
 
 def results_block(root: str | Path) -> str:
