@@ -78,6 +78,8 @@ def _verify_data(test_file: Path, trust_unverified: bool) -> None:
     except (OSError, ValueError) as e:
         raise InputError(manifest, f"not readable ({e})") from None
     if test_file.name not in recorded.get("checksums", {}):
+        if trust_unverified:
+            return
         raise InputError(test_file, f"not listed in {manifest}; pass --trust-unverified to "
                                     "score against it anyway")
     verify_outputs(test_file.parent, recorded, full=True, only=[test_file.name])

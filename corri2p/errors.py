@@ -99,15 +99,15 @@ def cli_errors(main: F) -> F:
         except Corri2pError as e:
             print(f"error: {e}", file=sys.stderr)
             sys.exit(2)
+        except BrokenPipeError:  # the reader stopped early (``| head``): not an error
+            sys.stderr.close()
+            sys.exit(0)
         except OSError as e:  # the machine refused a write: one line naming the file
             if e.errno not in WRITE_ERRNOS:
                 raise
             where = f"{e.filename}: " if e.filename else ""
             print(f"error: {where}cannot write ({e.strerror or e})", file=sys.stderr)
             sys.exit(2)
-        except BrokenPipeError:  # the reader stopped early (``| head``): not an error
-            sys.stderr.close()
-            sys.exit(0)
         except KeyboardInterrupt:
             print("interrupted: partial work is kept; rerun the same command to resume",
                   file=sys.stderr)

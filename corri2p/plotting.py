@@ -41,5 +41,5 @@ def finish_figure(fig: Any, axes: Any, title: str, path: Path, legend: bool = Fa
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight" if fig_legend else None)
     plt.close(fig)
     data = buf.getvalue()
-    atomic_write(path, lambda fh: fh.write(data), ".partial")
+    atomic_write(path, lambda fh: fh.write(data))
     return path

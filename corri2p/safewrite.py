@@ -69,7 +69,7 @@ def atomic_write(path: str | Path, write: Callable[[Any], None], suffix: str = "
 def atomic_text(path: str | Path, text: str) -> Path:
     """:func:`atomic_write` of ``text`` (UTF-8)."""
     data = text.encode()
-    return atomic_write(path, lambda fh: fh.write(data), ".partial")
+    return atomic_write(path, lambda fh: fh.write(data))
 
 
 @contextmanager

@@ -80,7 +80,7 @@ def test_two_preps_into_one_folder_both_finish_and_agree(synth_kitti_root, refer
         assert not (out / ".staging").exists() and not _leftovers(out)
 
 
-def test_a_second_writer_waits_saying_so(tmp_path):
+def test_a_second_writer_waits_saying_so(tmp_path, capsys):
     """A process that finds the folder's lock held waits, saying so in one line; with
     ``wait=False`` it refuses in one line."""
     from corri2p.locks import LOCK_FILE, folder_lock
@@ -100,6 +100,9 @@ def test_a_second_writer_waits_saying_so(tmp_path):
         waited = time.perf_counter() - t0
     holder.wait(timeout=30)
     assert waited > 0.5 and (folder / LOCK_FILE).is_file()
+    said = [ln for ln in capsys.readouterr().err.splitlines() if "waiting" in ln]
+    assert said == [f"warning: {folder}: another process is writing it; waiting for it to "
+                    "finish before testing"]
 
 
 def test_locks_are_reentrant_and_released_by_a_killed_holder(tmp_path):
@@ -120,6 +123,34 @@ def test_locks_are_reentrant_and_released_by_a_killed_holder(tmp_path):
     holder.wait()
     with folder_lock(folder, "after the kill", wait=False):
         pass
+
+
+def test_shards_run_side_by_side_and_merge_with_the_same_bytes(synth_kitti_root, reference,
+                                                               tmp_path):
+    """Two identical shard commands and the other shard at once, then a whole-job run beside
+    a late shard: every process exits 0 and the folder is the prep run alone, byte for
+    byte."""
+    for trial in range(2):
+        out = tmp_path / f"out{trial}"
+        base = [*PREP, "--root", str(synth_kitti_root), "--out", str(out)]
+        shard = [*base, "--num-shards", "2", "--shard-index"]
+        cmds = [[*shard, "0"], [*shard, "0"], [*shard, "1"]] if trial == 0 else \
+            [[*shard, "1"], base]
+        procs = [subprocess.Popen(c, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                  env=_env()) for c in cmds]
+        for p in procs:
+            _, err = p.communicate(timeout=300)
+            assert p.returncode == 0, err[-3000:]
+        verify_outputs(out, json.loads((out / "manifest.json").read_text()), full=True)
+        _same_bytes(out, reference)
+        assert not (out / ".staging").exists() and not _leftovers(out)
+
+
+def test_a_closed_pipe_is_not_an_error():
+    proc = subprocess.run(f"{sys.executable} {REPO / 'benchmark' / 'run.py'} --list-methods "
+                          "| head -1", shell=True, capture_output=True, text=True)
+    assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
+    assert len(proc.stdout.splitlines()) == 1
 
 
 # --- 2: two submissions into one folder --------------------------------------------------------
@@ -220,10 +251,11 @@ def test_a_text_where_a_number_belongs_is_refused_and_breaks_nothing(tiny_data, 
     results = json.loads((root / "a" / "results.json").read_text())
     results["good"]["attrs"]["size_mb"] = "abc"
     (root / "a" / "results.json").write_text(json.dumps(results))
+    write_leaderboards(root / "a")  # its own tables still build (the attribute is left out)
     submit(root / "b", good, test, "Good")
     write_leaderboards(root / "b")
     page = (root / "index.html").read_text()  # the page of every folder, rewritten for b
-    assert "Good [submitted]" in page
+    assert "Good [submitted]" in page and "could not be read" not in page
     submit(root / "a", good, test, "Good", overwrite=True)  # and a later submit into it
     assert load_entries(root / "a")[0].attrs["size_mb"] == 12.5
     (root / "c").mkdir()  # a folder that does not read back at all

@@ -487,6 +487,10 @@ def _write_results(ws: Workspace, plan: Plan, networks: dict[tuple[str, str], Ne
     from ..eval.results import load_entries, merge_entries, read_run, save_entries, write_run
 
     conf, lb = ws.conf, ws.lb
+    # checked again under the folder's lock: a run of another profile or max_test_pairs, or a
+    # submission, may have written the folder since this run started (its refusal stands)
+    others, dropped = other_rows(lb, {m.name for m in plan.methods}, ws.test_set, conf)
+    ws.others, ws.dropped = others, dropped
     old = load_entries(lb)
     entries = kept_timings(entries, old, conf.timings)
     names = {e.name for e in entries}

@@ -234,6 +234,15 @@ def _builtin_code(e: Any, memo: dict[str, NetworkCode]) -> NetworkCode:
 
 def check_zoo(root: Path | str = "", datasets: Sequence[str] = (), probe: bool = False,
               record: bool = False, list_only: bool = False) -> tuple[list[str], bool]:
+    """:func:`_check_zoo` (below), holding the zoo's lock when it records (it writes)."""
+    if not record:
+        return _check_zoo(root, datasets, probe, record, list_only)
+    with folder_lock(zoo_root(root), "recording source digests"):
+        return _check_zoo(root, datasets, probe, record, list_only)
+
+
+def _check_zoo(root: Path | str = "", datasets: Sequence[str] = (), probe: bool = False,
+               record: bool = False, list_only: bool = False) -> tuple[list[str], bool]:
     """Each entry of the zoo against the code here: its network version, its ``model.pt``
     against its sha256, and its recorded behaviour (:func:`corri2p.bench.netzoo.reproduces`;
     ``probe``: recompute its probes even where the code's source digest is the recorded one).
@@ -272,6 +281,13 @@ def check_zoo(root: Path | str = "", datasets: Sequence[str] = (), probe: bool =
 
 def migrate_zoo(root: Path | str = "", overrides: Sequence[str] = (),
                 recorded: dict[str, Any] | None = None) -> list[str]:
+    """:func:`_migrate_zoo` (below), holding the zoo's lock."""
+    with folder_lock(zoo_root(root), "migrating entries"):
+        return _migrate_zoo(root, overrides, recorded)
+
+
+def _migrate_zoo(root: Path | str = "", overrides: Sequence[str] = (),
+                 recorded: dict[str, Any] | None = None) -> list[str]:
     """Give every entry of format 1 (valid by its code's bytes) its recorded behaviour, without
     retraining, on its data (the prepared ``train.h5`` here must be the one it was trained
     on): compute its probes, record its network version, source digest and the data

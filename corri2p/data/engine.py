@@ -48,7 +48,7 @@ from tqdm import tqdm
 from .. import __version__
 from ..errors import Corri2pError, InputError
 from ..filehash import sha256_file, test_set_digest
-from ..locks import folder_lock, writable
+from ..locks import folder_lock, try_lock, writable
 from ..logs import get_logger
 from ..safewrite import atomic_text, atomic_write
 from .pairs import FIELDS, FORMAT_VERSION, PairWriter
@@ -579,31 +579,74 @@ def run_prep(
         raise Corri2pError(f"{out}: cannot write the output folder (permission denied)")
     job = _Job(process, tasks, out, params, attrs, crop_hw, inputs, workers, num_shards,
                shard_index, compression, desc, fingerprint, tasks_digest, t0)
-    # one writer at a time (corri2p.locks): the whole job holds the folder's lock; a shard of
-    # an array job holds it to set up and to assemble, and its own shard lock while it works,
-    # so that shards run side by side and the whole job waits for running shards
-    shard_lock = f".corri2p.shard-{shard_index}of{num_shards}.lock" if num_shards > 1 else None
-    with ExitStack() as shard_hold:
+    # one writer at a time (corri2p.locks): the whole job holds the folder's lock and every
+    # shard lock; a shard of an array job holds its own shard lock while it works and the
+    # folder's only to set up and to assemble, so shards run side by side. No process waits
+    # for a lock while it holds the folder's (the whole job waits for a running shard with
+    # nothing held), so none waits on another that waits on it.
+    if num_shards == 1:
+        return _whole_job(job, reuse, allow_skips)
+    return _shard(job, reuse, allow_skips, overwrite)
+
+
+SHARD_LOCKS = ".corri2p.shard-*.lock"
+
+
+def _whole_job(job: _Job, reuse: Callable[[], PrepResult | None], allow_skips: bool
+               ) -> PrepResult:
+    """The whole prep under the folder's lock and every shard's (waiting, with nothing held,
+    for a shard that is running)."""
+    out = job.out
+    while True:
+        with ExitStack() as hold:
+            hold.enter_context(folder_lock(out, "preparing it"))
+            busy = None
+            for other in sorted(out.glob(SHARD_LOCKS)):
+                lock = try_lock(out, other.name)
+                if lock is None:
+                    busy = other.name
+                    break
+                hold.callback(lock.release)
+            if busy is None:
+                done = reuse()
+                if done is not None:
+                    return done
+                _open_staging(out, job.fingerprint, job.params)
+                timings = _process(job, _todo(job))
+                return _finish(job, timings, allow_skips)
+        log.warning("%s: a shard of an array job is running (%s); waiting for it", out, busy)
+        with folder_lock(out, f"running after {busy}", name=busy):
+            pass
+
+
+def _shard(job: _Job, reuse: Callable[[], PrepResult | None], allow_skips: bool,
+           overwrite: bool) -> PrepResult:
+    """One shard: its own lock while it works (an identical shard waits for it, holding
+    nothing), the folder's to set up and, once every shard is staged, to assemble."""
+    out, mine = job.out, f".corri2p.shard-{job.shard_index}of{job.num_shards}.lock"
+    with folder_lock(out, f"shard {job.shard_index + 1}/{job.num_shards}", name=mine):
         with folder_lock(out, "preparing it"):
-            if shard_lock is None:
-                for other in sorted(out.glob(".corri2p.shard-*.lock")):
-                    shard_hold.enter_context(folder_lock(out, f"running after {other.name}",
-                                                         name=other.name))
+            if overwrite:  # --overwrite clears the folder: not under a running shard
+                for other in sorted(out.glob(SHARD_LOCKS)):
+                    if other.name == mine:
+                        continue
+                    lock = try_lock(out, other.name)
+                    if lock is None:
+                        raise Corri2pError(f"{out}: another shard is running ({other.name}); "
+                                           "--overwrite would clear its work: rerun once it "
+                                           "has finished")
+                    lock.release()
             done = reuse()
             if done is not None:
                 return done
-            _open_staging(out, fingerprint, params)
-            if shard_lock is None:
-                timings, n_todo = _process(job)
-                return _finish(job, timings, n_todo, allow_skips)
-            shard_hold.enter_context(folder_lock(
-                out, f"shard {shard_index + 1}/{num_shards}", name=shard_lock))
-        timings, n_todo = _process(job)
+            _open_staging(out, job.fingerprint, job.params)
+            todo = _todo(job)  # (under the folder's lock: no shard assembles meanwhile)
+        timings = _process(job, todo)
     with folder_lock(out, "assembling it"):
         done = reuse()  # another shard assembled it meanwhile
         if done is not None:
             return done
-        return _finish(job, timings, n_todo, allow_skips)
+        return _finish(job, timings, allow_skips)
 
 
 @dataclass
@@ -649,25 +692,30 @@ def _open_staging(out: Path, fingerprint: str, params: Mapping[str, Any]) -> Pat
     return staging
 
 
-def _process(job: _Job) -> tuple[dict[str, float], int]:
-    """Stage every task of this shard not staged yet; the timings and how many it did."""
+def _todo(job: _Job) -> list[Task]:
+    """The tasks of this shard not staged yet."""
     staging = job.out / STAGING
-    workers = job.workers
-    if workers is None:
-        workers = os.cpu_count() or 1
     mine = [t for i, t in enumerate(job.tasks) if i % job.num_shards == job.shard_index]
     todo = [t for t in mine if not _is_staged(staging, t)]
     if len(todo) < len(mine):
         log.info("resuming: %d of %d frames already done", len(mine) - len(todo), len(mine))
+    return todo
+
+
+def _process(job: _Job, todo: list[Task]) -> dict[str, float]:
+    """Stage the tasks ``todo``; the timings (with how many it did)."""
+    staging = job.out / STAGING
+    workers = job.workers
+    if workers is None:
+        workers = os.cpu_count() or 1
     shard_desc = job.desc if job.num_shards == 1 else \
         f"{job.desc} [shard {job.shard_index + 1}/{job.num_shards}]"
     t_process = time.perf_counter()
     _execute(job.process, todo, job.params, staging, workers, shard_desc)
-    return {"process": time.perf_counter() - t_process}, len(todo)
+    return {"process": time.perf_counter() - t_process, "done": len(todo)}
 
 
-def _finish(job: _Job, timings: dict[str, float], n_todo: int, allow_skips: bool
-            ) -> PrepResult:
+def _finish(job: _Job, timings: dict[str, float], allow_skips: bool) -> PrepResult:
     """Assemble the pair files, ``test_poses.csv`` and the manifest once every task of every
     shard is staged (else the unfinished result of a shard), and remove the staging folder."""
     out, tasks, t0 = job.out, job.tasks, job.t0
@@ -717,6 +765,7 @@ def _finish(job: _Job, timings: dict[str, float], n_todo: int, allow_skips: bool
     if not any(counts.values()):
         raise Corri2pError(f"{out}: no pair was kept (filtered: {filtered or 'none'}; "
                            f"skipped: {len(skipped)}); see {out / 'manifest.json'}")
+    n_todo = int(timings.pop("done", 0))
     result = PrepResult(out, counts, skipped, True, time.perf_counter() - t0, timings, n_todo)
     if skipped and not allow_skips:
         raise SkippedFramesError(skipped, out)

@@ -95,9 +95,9 @@ def save_entries(folder: str | Path, entries: list[Entry]) -> Path:
                     e.scores.per_pair.to_csv(index=False, float_format="%.6g"))
     path = folder / RESULTS
     before = jsonio.loads(path.read_text(), path) if path.is_file() else {}
-    for name in set(before) - set(doc):  # only the tables this file listed
-        (folder / "per_pair" / f"{name}.csv").unlink(missing_ok=True)
     atomic_text(path, jsonio.dumps(doc, indent=1))
+    for name in set(before) - set(doc):  # (after the new list is in place) its dropped CSVs
+        (folder / "per_pair" / f"{name}.csv").unlink(missing_ok=True)
     return path
 
 
@@ -266,7 +266,10 @@ def check_name(name: str) -> str:
     import unicodedata
 
     text = name.strip()
-    bad = [c for c in text if unicodedata.category(c) in ("Cc", "Cf", "Zl", "Zp")]
+    # control characters, line / paragraph separators, bidi overrides and the BOM (the
+    # zero-width joiners of Persian, Indic and emoji names are allowed)
+    bidi = {chr(c) for c in (*range(0x202A, 0x202F), *range(0x2066, 0x206A), 0xFEFF)}
+    bad = [c for c in text if unicodedata.category(c) in ("Cc", "Zl", "Zp") or c in bidi]
     if bad:
         raise Corri2pError(f"--name {name!r}: holds a line break or control character "
                            f"({bad[0]!r}); a name is one line of text")
@@ -376,14 +379,15 @@ def _record(folder: Path, predictions: Path, test_file: Path, name: str, slug: s
     old = [e for e in entries if e.name == slug]
     if old and old[0].source != "submission":
         raise Corri2pError(f"--name {name!r}: {slug!r} is a method of this leaderboard")
-    if old and not overwrite:
+    checksum = sha256_file(predictions)
+    # the same file again (a rerun of a submit cut off before its record): no --overwrite
+    if old and not overwrite and old[0].info.get("checksum") != checksum:
         raise Corri2pError(f"{folder}: a submission {slug!r} exists; pass --overwrite to "
                            "replace it")
     # a harness run on the first n test pairs: a submission is scored on the same n
     scores = score_predictions(pred, test_file, int(run.get("max_test_pairs") or 0) or None)
     fields = set(pred.extra)
     attrs = submission_attrs(predictions, pred.attrs)
-    checksum = sha256_file(predictions)
     date = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     entry = Entry(slug, name, "submission", submission_groups(fields, attrs), want, scores,
                   attrs, str(predictions), {"checksum": checksum, "date": date,

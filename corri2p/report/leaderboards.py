@@ -67,6 +67,8 @@ def write_leaderboards(folder: str | Path, examples: int = 3) -> list[Path]:
     """Write every table, figure and index of the leaderboard folder ``folder`` from its
     scored results (see module doc), holding its lock (:mod:`corri2p.locks`: a concurrent
     submission or run waits); return the files written."""
+    if not Path(folder).is_dir():
+        raise Corri2pError(f"{folder}: no such leaderboard folder")
     with folder_lock(folder, "writing its tables"):
         return _write_leaderboards(Path(folder), examples)
 
