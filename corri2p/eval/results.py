@@ -380,8 +380,7 @@ def _record(folder: Path, predictions: Path, test_file: Path, name: str, slug: s
     if old and old[0].source != "submission":
         raise Corri2pError(f"--name {name!r}: {slug!r} is a method of this leaderboard")
     checksum = sha256_file(predictions)
-    # the same file again (a rerun of a submit cut off before its record): no --overwrite
-    if old and not overwrite and old[0].info.get("checksum") != checksum:
+    if old and not overwrite:
         raise Corri2pError(f"{folder}: a submission {slug!r} exists; pass --overwrite to "
                            "replace it")
     # a harness run on the first n test pairs: a submission is scored on the same n
@@ -395,10 +394,8 @@ def _record(folder: Path, predictions: Path, test_file: Path, name: str, slug: s
                                                          ("points", "image")}})
     entries = [entry if e.name == slug else e for e in entries] if old else [*entries, entry]
     folder.mkdir(parents=True, exist_ok=True)
-    save_entries(folder, entries)
-    if not run:  # a folder without a harness run: its protocol is the test file's
-        write_run(folder, {"protocol": protocol_of(test_file, folder.name, ""),
-                           "test_file": str(test_file), "test_set": want})
+    # the record first, the row second: a submit cut off between them leaves a record without
+    # a row, and its rerun (no row of that name yet) completes it
     log_path = folder / SUBMISSIONS
     log = jsonio.loads(log_path.read_text(), log_path) if log_path.is_file() else []
     log = [r for r in log if r["name"] != slug]
@@ -406,4 +403,8 @@ def _record(folder: Path, predictions: Path, test_file: Path, name: str, slug: s
                 "test_set": want, "predictions": predictions.name,
                 "groups": list(entry.groups)})
     atomic_text(log_path, jsonio.dumps(log, indent=2))
+    save_entries(folder, entries)
+    if not run:  # a folder without a harness run: its protocol is the test file's
+        write_run(folder, {"protocol": protocol_of(test_file, folder.name, ""),
+                           "test_file": str(test_file), "test_set": want})
     return entry
