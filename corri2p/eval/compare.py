@@ -11,12 +11,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from ..errors import Corri2pError
 from ..metrics.paired import PairedComparison, compare_paired
 from .results import Entry, load_entries
 
-__all__ = ["FLAGS", "find_row", "compare_rows", "format_comparison"]
+__all__ = ["FLAGS", "find_row", "aligned", "compare_rows", "format_comparison"]
 
 # the per-pair success flags compared, with their names in the tables
 FLAGS = {"success_5m_10deg": "succ. rate (5 m, 10°)", "success_2m_5deg": "acc. (2 m, 5°)"}
@@ -37,6 +38,17 @@ def find_row(entries: list[Entry], name: str, folder: Path) -> Entry:
                        f"{', '.join(names) or 'none'}")
 
 
+def aligned(ea: Entry, eb: Entry, column: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """The per-pair ``column`` of two rows on their common test pairs (in ``ea``'s order), as
+    float arrays; None when either row lacks the column."""
+    pa, pb = ea.scores.per_pair, eb.scores.per_pair
+    if column not in pa or column not in pb:
+        return None
+    common = pd.Index(pa["pair_id"]).intersection(pd.Index(pb["pair_id"]), sort=False)
+    return (pa.set_index("pair_id").loc[common, column].to_numpy(dtype=np.float64),
+            pb.set_index("pair_id").loc[common, column].to_numpy(dtype=np.float64))
+
+
 def compare_rows(folder: str | Path, a: str, b: str, n_boot: int = 10000, seed: int = 0
                  ) -> dict[str, PairedComparison]:
     """Row ``a`` against row ``b`` of ``folder``: per flag of :data:`FLAGS`, the paired
@@ -47,15 +59,13 @@ def compare_rows(folder: str | Path, a: str, b: str, n_boot: int = 10000, seed: 
     if ea.test_set != eb.test_set:
         raise Corri2pError(f"{folder}: {ea.name} and {eb.name} were scored on different test "
                            "sets; a paired comparison needs the same pairs")
-    pa, pb = ea.scores.per_pair, eb.scores.per_pair
-    if list(pa["pair_id"]) != list(pb["pair_id"]):
-        common = sorted(set(pa["pair_id"]) & set(pb["pair_id"]))
-        if not common:
+    out = {}
+    for flag in FLAGS:
+        xa, xb = aligned(ea, eb, flag)
+        if not xa.size:
             raise Corri2pError(f"{folder}: {ea.name} and {eb.name} share no test pair")
-        pa = pa.set_index("pair_id").loc[common].reset_index()
-        pb = pb.set_index("pair_id").loc[common].reset_index()
-    return {flag: compare_paired(np.asarray(pa[flag], bool), np.asarray(pb[flag], bool),
-                                 n_boot=n_boot, seed=seed) for flag in FLAGS}
+        out[flag] = compare_paired(xa.astype(bool), xb.astype(bool), n_boot=n_boot, seed=seed)
+    return out
 
 
 def format_comparison(a: str, b: str, result: dict[str, PairedComparison]) -> str:

@@ -20,6 +20,7 @@ import pandas as pd
 import yaml
 
 from ..errors import ConfigError
+from ..eval.compare import aligned
 from ..eval.results import Entry
 from ..metrics.paired import compare_paired, mean_ci, paired_mean_diff_ci
 from ..safewrite import atomic_text
@@ -99,16 +100,6 @@ def _row(name: str, protocol: str) -> str:
     return name if protocol == "corrected" else f"{name}@{protocol}"
 
 
-def _aligned(ea: Entry, eb: Entry, metric: str) -> tuple[np.ndarray, np.ndarray] | None:
-    pa, pb = ea.scores.per_pair, eb.scores.per_pair
-    if metric not in pa or metric not in pb:
-        return None
-    common = pd.Index(pa["pair_id"]).intersection(pd.Index(pb["pair_id"]))
-    xa = pa.set_index("pair_id").loc[common, metric].to_numpy(dtype=np.float64)
-    xb = pb.set_index("pair_id").loc[common, metric].to_numpy(dtype=np.float64)
-    return xa, xb
-
-
 def _side(lo: float, hi: float, lower: bool) -> str:
     if not (np.isfinite(lo) and np.isfinite(hi)):
         return "not measured"
@@ -136,7 +127,7 @@ def _measure(c: Claim, protocol: str, by_name: dict[str, Entry]) -> Verdict:
         return Verdict(c, protocol, tuple(names), v, mean, float(c.value), mean - c.value,
                        lo, hi, n_pairs=int(np.isfinite(np.asarray(col, float)).sum()))
     eb = by_name[names[1]]
-    pair = _aligned(ea, eb, c.metric)
+    pair = aligned(ea, eb, c.metric)
     if pair is None:
         return Verdict(c, protocol, tuple(names), "not measured", missing=[c.metric])
     xa, xb = pair
