@@ -153,3 +153,89 @@ def test_bounds_are_respected():
         case.problem)
     t = res.T_cam_pc[:3, 3]
     assert np.all(t >= [-1, -0.1, -1]) and np.all(t <= [1, 0.1, 1])
+
+
+def _normal_numpy(cost, X):
+    """The IRLS normal equations from FrustumCost's residuals and Jacobian blocks, one block at
+    a time (the definition the fused pass must match)."""
+    P = X.shape[1]
+    s_in, s_out, cache = cost.residuals(X)
+    c = 0.5 * (np.log1p(s_in).sum(axis=1) + np.log1p(s_out).sum(axis=1))
+    H, g = np.zeros((len(X), P, P)), np.zeros((len(X), P))
+    for _, b, _, r, J in cost.jacobian_blocks(cache):
+        w = 1.0 / (1.0 + (r * r).sum(axis=1))
+        for a in range(len(b)):
+            H[b[a]] += w[a] * J[a].T @ J[a]
+            g[b[a]] += w[a] * J[a].T @ r[a]
+    return c, H, g
+
+
+@pytest.mark.parametrize("mode", ["2d", "3d"])
+def test_the_fused_pass_is_the_frustum_cost(mode):
+    """The numba pass (costs, and costs with normal equations) against FrustumCost's numpy
+    residuals and Jacobians, at parameters near and far from the truth (points behind the
+    camera, points far outside the image)."""
+    from corri2p.solvers.invproj import restart_params
+    from corri2p.solvers.invproj_kernel import frustum_pass
+
+    case = make_classification_problem(np.random.default_rng(11), 2000, flip_ratio=0.05)
+    cost, yaw0 = build_cost(case.problem, mode, 10.0)
+    X = restart_params(yaw0, mode, {"seed": 3, "restarts": 16, "yaw_sigma_deg": 40.0,
+                                    "tz_init": 10.0, "t_lower": (-5, -0.1, -10),
+                                    "t_upper": (5, 0.1, 10)})
+    X[:, -3:] += np.random.default_rng(1).normal(0.0, 3.0, (16, 3))
+    if mode == "3d":
+        X[:8, :3] += np.random.default_rng(2).normal(0.0, 1.0, (8, 3))
+    c0, H0, g0 = _normal_numpy(cost, X)
+    c1, H1, g1 = frustum_pass(cost, X)
+    c2 = frustum_pass(cost, X, want_normal=False)[0]
+    assert np.allclose(c1, c0, rtol=1e-12) and np.allclose(c2, c0, rtol=1e-12)
+    assert np.abs(H1 - H0).max() <= 1e-10 * np.abs(H0).max()
+    assert np.abs(g1 - g0).max() <= 1e-10 * np.abs(g0).max()
+    # an in-point with a NaN coordinate: an infinite cost, as numpy's
+    from corri2p.solvers.invproj_model import FrustumCost
+
+    pts = cost.points_in.copy()
+    pts[1] = np.nan
+    bad = FrustumCost(pts, cost.points_out, cost.K, cost.width, cost.height, mode)
+    assert np.isinf(bad.cost(X[:1])[0])
+    assert np.isinf(frustum_pass(bad, X[:1], want_normal=False)[0][0])
+    assert np.isinf(frustum_pass(bad, X[:1])[0][0])
+
+
+def test_the_kernel_log1p():
+    from numba import njit
+
+    from corri2p.solvers.invproj_kernel import log1p
+
+    @njit
+    def apply(s):
+        out = np.empty_like(s)
+        for i in range(len(s)):
+            out[i] = log1p(s[i])
+        return out
+
+    s = np.r_[0.0, np.logspace(-15, 12, 4000), np.random.default_rng(0).exponential(50, 4000)]
+    ref = np.log1p(s)
+    got = apply(s)
+    assert got[0] == 0.0
+    assert np.max(np.abs(got[1:] - ref[1:]) / ref[1:]) < 2e-13
+
+
+@pytest.mark.parametrize("mode", ["2d", "3d"])
+def test_the_numba_backend_finds_costs_as_low_as_the_numpy_one(mode):
+    """The fused float64 pass (backend numba, the default) and the earlier numpy one (float32
+    residuals) run the same search; on fixed seeds the numba one ends at least as low in the
+    median and never more than 2 % above."""
+    rel = []
+    for seed in SEEDS:
+        case = make_classification_problem(np.random.default_rng(seed), 1500, flip_ratio=0.03)
+        a = get_solver(f"inverse_projection_{mode}", restarts=12, seed=7, backend="numpy")(
+            case.problem)
+        b = get_solver(f"inverse_projection_{mode}", restarts=12, seed=7)(case.problem)
+        assert b.success and rte(b.T_cam_pc, case.T_cam_pc) < 2.0
+        rel.append(b.cost / a.cost - 1.0)
+    rel = np.array(rel)
+    assert np.median(rel) <= 1e-6 and rel.max() < 0.02, rel
+    with pytest.raises(ValueError, match="backend 'cuda'"):
+        get_solver(f"inverse_projection_{mode}", backend="cuda")(case.problem)

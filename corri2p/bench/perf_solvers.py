@@ -6,7 +6,8 @@ Correspondence problems: n correspondences on the 1/4 grid of KITTI (128x40), pi
 scan with 3% flipped in/out labels on the 160x512 image. Success: RTE < 2 m and RRE < 5 deg
 (all-pairs scheme) and RTE < 5 m and RRE < 10 deg (paper scheme). ``speedup`` is the median time
 of ``epnp_ransac_paper`` (correspondences) or of the reference inverse projection
-(classification, same problems) over the solver's median time.
+(classification at the reference's size, same problems) or of the fast solver's earlier numpy
+backend (at full size, same problems) over the solver's median time.
 """
 
 from __future__ import annotations
@@ -115,32 +116,41 @@ def run_correspondences(pairs: int, settings=CORR_SETTINGS, solvers=CORR_SOLVERS
 
 def run_classifications(pairs: int, settings=CLS_SETTINGS, solvers=CLS_SOLVERS,
                         ref_points: int = 4096, ref_pairs: int = 2, seed: int = 0) -> list[dict]:
-    """Fast inverse projection at full size; fast vs reference side by side at ``ref_points``."""
+    """Fast inverse projection at full size, with both backends on the same problems (the
+    fused numba pass, the default, against the earlier numpy one: ``speedup`` is numpy's
+    median time over numba's, ``cost_vs_numpy`` the mean relative cost difference); fast vs
+    reference side by side at ``ref_points``."""
     from corri2p.solvers import get_solver
     from corri2p.solvers.synthetic import make_classification_problem
 
     rows = []
-    plan = [(n, pairs, solvers) for n in settings]
+    plan = [(n, pairs, [v for s in solvers for v in (f"{s}:numpy", s)]) for n in settings]
     if ref_pairs > 0:
         plan.append((ref_points, ref_pairs,
                      [f"{s}_reference" for s in solvers] + list(solvers)))
     for n, k, names in plan:
         cases = [make_classification_problem(np.random.default_rng([seed, n, j]), n)
                  for j in range(k)]
-        base = {}
-        for name in names:
-            solver = get_solver(name)
+        base, costs = {}, {}
+        for label in names:
+            name, _, backend = label.partition(":")
+            solver = get_solver(name, **({"backend": backend} if backend else {}))
             if not name.endswith("_reference"):
-                solver(cases[0].problem)  # warm-up, untimed
+                solver(cases[0].problem)  # warm-up (and the numba pass's compile), untimed
             results = [solver(c.problem) for c in cases]
             mode = name.split("_")[2]
-            row = _rows(name, "classification", {"n": n, "outliers": 0.03}, cases, results,
-                        base.get(mode))
-            if name.endswith("_reference"):
-                base[mode] = row["time_ms_median"]
+            ref = name.endswith("_reference") or backend == "numpy"
+            row = _rows(label.replace(":numpy", " (numpy backend)"), "classification",
+                        {"n": n, "outliers": 0.03}, cases, results, base.get(mode))
+            c = np.array([r.cost for r in results])
+            if ref:
+                base[mode], costs[mode] = row["time_ms_median"], c
                 row["speedup"] = 1.0
+            else:
+                row["cost_vs_numpy" if n in settings else "cost_vs_reference"] = float(
+                    np.mean(c / costs[mode] - 1.0))
             rows.append(row)
-            print(f"n={n:6d} {name:34s} {row['time_ms_median']:9.1f} ms cost "
+            print(f"n={n:6d} {row['solver']:40s} {row['time_ms_median']:9.1f} ms cost "
                   f"{row['cost_mean']:.2f} success {row['success_2m_5deg']:.2f}", flush=True)
     return rows
 

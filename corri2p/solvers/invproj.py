@@ -24,11 +24,13 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from corri2p.solvers.base import ClassificationProblem, PoseResult, PoseSolver, register_solver
+from corri2p.solvers.invproj_kernel import frustum_pass, run_lm
 from corri2p.solvers.invproj_model import FrustumCost, initial_guess, params_to_T
 
 __all__ = ["InverseProjection", "InverseProjectionReference", "restart_params", "build_cost",
            "batched_lm"]
 
+BACKENDS = ("numba", "numpy")
 _COMMON = {
     "restarts": 60,
     "yaw_sigma_deg": 10.0,
@@ -140,11 +142,25 @@ def batched_lm(cost: FrustumCost, X0: np.ndarray, lo: np.ndarray, hi: np.ndarray
     """Minimise ``cost`` from every row of X0 (B, P) at once; returns (X, costs, iterations).
 
     Levenberg-Marquardt on IRLS-weighted Gauss-Newton normal equations
-    ``(H + lam diag(H)) dx = -g``, ``H = sum w J^T J``, ``g = sum w J^T r``, ``w = 1/(1+s)``.
-    A restart stops when a step changes the cost by less than ``ftol`` (relative) or x by less
-    than ``xtol``, when lam exceeds 1e10, or when it coincides (within ``dedupe_tol``) with a
-    restart that is still running (its final cost would be the same).
+    ``(H + lam diag(H)) dx = -g``, ``H = sum w J^T J``, ``g = sum w J^T r``, ``w = 1/(1+s)``,
+    with active-set bounds (a coordinate at a bound whose gradient points out is frozen) and an
+    extrapolating line search (``x + alpha dx`` for each of ``alphas``, clipped to the box; the
+    lowest is taken when it lowers the cost: the hinge residuals vanish past the border, so the
+    quadratic model's step is often too short). A restart stops when a step changes the cost
+    by less than ``ftol`` (relative) or x by less than ``xtol``, when lam exceeds 1e10, or when
+    it coincides (within ``dedupe_tol``) with a restart that is still running (its final cost
+    would be the same). The whole loop is compiled, each batch's costs and normal equations
+    one fused float64 pass over the points (:mod:`corri2p.solvers.invproj_kernel`).
     """
+    return run_lm(cost, X0, lo, hi, max_iterations, ftol, xtol, dedupe_tol, alphas)
+
+
+def _batched_lm_numpy(cost: FrustumCost, X0: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                      max_iterations: int = 500, ftol: float = 1e-8, xtol: float = 1e-8,
+               dedupe_tol: float = 1e-7, alphas: tuple[float, ...] = (1.0, 2.0, 4.0, 8.0)):
+    """:func:`batched_lm` as it was before it was compiled (numpy temporaries, residuals in the
+    cost's dtype): the ``backend: numpy`` of the fast solver, kept so that ``benchmark/perf.py
+    solvers`` can time both on the same problems."""
     X = np.clip(np.array(X0, dtype=np.float64), lo, hi)
     B, P = X.shape
     alphas = np.asarray(alphas, dtype=np.float64)
@@ -223,10 +239,10 @@ def batched_lm(cost: FrustumCost, X0: np.ndarray, lo: np.ndarray, hi: np.ndarray
 
 
 def _subset(cost: FrustumCost, n_points: int | None, perm_in: np.ndarray,
-            perm_out: np.ndarray, dtype: type = np.float32) -> FrustumCost:
+            perm_out: np.ndarray, dtype: type = np.float64) -> FrustumCost:
     """The cost on the first ``n_points`` points of fixed permutations (same in/out proportion);
     nested: a smaller subset is part of a larger one (None or too many: all points), with
-    residuals in ``dtype``."""
+    numpy residuals in ``dtype`` (the numpy backend's)."""
     n_all = len(perm_in) + len(perm_out)
     if n_points is None or n_points >= n_all:
         perm_in, perm_out = slice(None), slice(None)
@@ -279,9 +295,9 @@ class InverseProjection(PoseSolver):
     problem; None: all points). After the level with index ``polish_level``, the
     ``polish_top`` best solutions are perturbed by +-``polish_steps`` (x 10 deg in yaw, x 1 m in
     t_x and t_z) and the perturbed starts join the candidates (a local basin-hopping step that
-    the reference does not have). The iterations evaluate residuals in ``dtype`` (float32:
-    twice the speed); the returned cost is the exact float64 cost on all points, and the
-    lowest one wins.
+    the reference does not have). Each iteration's costs and normal equations are one fused
+    float64 pass over the points (:mod:`corri2p.solvers.invproj_kernel`); the returned cost is
+    the cost on all points, and the lowest one wins.
     """
 
     kind = "classification"
@@ -290,7 +306,11 @@ class InverseProjection(PoseSolver):
                     "levels": ((1024, None, 20), (4096, 6, 100), (None, 1, 500)),
                     "polish_level": 1, "polish_top": 1, "polish_steps": (0.05, 0.2),
                     "polish_rounds": 2, "polish_diagonal": True, "polish_iterations": 10,
-                    "alphas": (1.0, 3.0, 9.0), "dtype": "float32"}
+                    "alphas": (1.0, 3.0, 9.0),
+                    # the iterations' arithmetic: numba (one fused float64 pass per batch) |
+                    # numpy (the earlier implementation: numpy temporaries, float32 residuals),
+                    # kept for benchmark/perf.py solvers
+                    "backend": "numba"}
 
     def _solve(self, problem: ClassificationProblem) -> PoseResult:
         c = self.conf
@@ -303,15 +323,19 @@ class InverseProjection(PoseSolver):
         perm_in = rng.permutation(len(cost.points_in))
         perm_out = rng.permutation(len(cost.points_out))
         iters, C = 0, None
-        dtype = np.dtype(c["dtype"]).type
+        if c["backend"] not in BACKENDS:
+            raise ValueError(f"backend {c['backend']!r}; valid: {', '.join(BACKENDS)}")
+        numpy_backend = c["backend"] == "numpy"
+        lm = _batched_lm_numpy if numpy_backend else batched_lm
+        dtype = np.float32 if numpy_backend else np.float64
         levels = list(c["levels"])
         for li, (n_pts, keep, n_it) in enumerate(levels):
             sub = _subset(cost, n_pts, perm_in, perm_out, dtype)
             if C is not None:
                 X = X[_distinct_best(X, C, keep)]
             final = li == len(levels) - 1
-            X, C, it = batched_lm(sub, X, lo, hi, int(n_it), ftol=1e-8 if final else 1e-6,
-                                  alphas=alphas)
+            X, C, it = lm(sub, X, lo, hi, int(n_it), ftol=1e-8 if final else 1e-6,
+                          alphas=alphas)
             iters += it
             if li == c["polish_level"] and c["polish_top"] and not final:
                 for _ in range(int(c["polish_rounds"])):
@@ -319,13 +343,14 @@ class InverseProjection(PoseSolver):
                     top = X[_distinct_best(X, C, int(c["polish_top"]))]
                     starts = _perturbations(top, tuple(c["polish_steps"]), self.mode,
                                             bool(c["polish_diagonal"]))
-                    Xp, Cp, it = batched_lm(sub, starts, lo, hi, int(c["polish_iterations"]),
-                                            ftol=1e-6, alphas=alphas)
+                    Xp, Cp, it = lm(sub, starts, lo, hi, int(c["polish_iterations"]),
+                                    ftol=1e-6, alphas=alphas)
                     iters += it
                     X, C = np.vstack([X, Xp]), np.r_[C, Cp]
                     if not C.min() < best - 1e-9 * abs(best):
                         break
-        C = cost.cost(X)  # the exact (float64, all points) cost of the final candidates
+        # the final candidates' costs on all points
+        C = cost.cost(X) if numpy_backend else frustum_pass(cost, X, want_normal=False)[0]
         k = int(np.argmin(np.where(np.isfinite(C), C, np.inf)))
         return _result(cost, X[k], C[k], iters, self.mode, {"restart_costs": C, "yaw0": yaw0})
 
