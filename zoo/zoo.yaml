@@ -23,6 +23,12 @@ datasets:
         # Table II's samplers: CorrI2P's descriptor network (Random/SIFT/ISS pick the points
         # from it; Score uses its score head)
         corri2p_desc@corrected: {epochs: 160, lr_step_epochs: 160, val: {every_epochs: 40}}
+        # Table I's corrected networks at training seeds 1 and 2 (seed 0: corri2p, deepi2p above),
+        # same budget and schedule: the seed spread of their rows
+        corri2p_seed1@corrected: {epochs: 160, lr_step_epochs: 160, val: {every_epochs: 40}}
+        corri2p_seed2@corrected: {epochs: 160, lr_step_epochs: 160, val: {every_epochs: 40}}
+        deepi2p_seed1@corrected: {epochs: 160, lr_step_epochs: 128, val: {every_epochs: 40}}
+        deepi2p_seed2@corrected: {epochs: 160, lr_step_epochs: 128, val: {every_epochs: 40}}
   synth-nuscenes:
     bench: nuscenes
     profiles:
