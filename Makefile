@@ -12,7 +12,7 @@ APT_PACKAGES := libusb-1.0-0 libgomp1
 # where these cannot be installed
 BROWSER_PACKAGES := chromium chromium-driver
 
-.PHONY: all install system-deps browser-deps test test-slow test-official bench bench-train bench-long bench-reference zoo zoo-check lint lock clean-bench help
+.PHONY: all install system-deps browser-deps test test-slow test-official bench bench-train bench-long bench-reference bench-robust zoo zoo-check lint lock clean-bench help
 
 all: help
 
@@ -25,6 +25,7 @@ help:
 	@echo "make test-official  our official networks against the official modules (CORRI2P_OFFICIAL_CORRI2P / _DEEPI2P = checkouts)"
 	@echo "make bench-long  Tables I and II with 8x the training (2000 steps a network, ~50 min)"
 	@echo "make bench-reference  official DeepI2P rows with the reference solver (40 pairs, after make bench)"
+	@echo "make bench-robust  Table I's methods on every corrupted (derived) test set (after make bench)"
 	@echo "make lint    ruff and the layer contract (import-linter)"
 	@echo "make lock   re-resolve the dependencies into requirements.lock"
 
@@ -119,6 +120,11 @@ bench-long: install
 # 5 s a pair in 2D, 35 s in 3D on average, up to 160 s); reuses `make bench`'s networks: leaderboards/synth-kitti-reference/.
 bench-reference: install
 	$(PY) benchmark/run.py --preset reference
+
+# Table I's methods on every derived (corrupted) test set of synthetic KITTI, with the zoo's
+# networks (docs/ROBUSTNESS.md; after make bench, which it reuses)
+bench-robust: install
+	$(PY) benchmark/run.py --preset robust
 
 # ruff, and the layer contract of pyproject.toml (tests/test_layers.py checks it in make test)
 lint: install

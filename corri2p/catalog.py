@@ -31,8 +31,8 @@ PROFILES = ("paper", "cpu")
 # the kinds of prepared data (a prep preset's `dataset`), which ProtocolLayer.datasets may name
 DATA_KINDS = ("kitti", "nuscenes")
 
-GROUPS = ("table1", "table2", "table3", "table4", "table5", "fig7", "ablations", "reference",
-          "all")
+GROUPS = ("table1", "table2", "table3", "table4", "table5", "fig7", "ablations", "seeds",
+          "reference", "all")
 # groups whose members are the union of other groups (besides their explicit members)
 _UNIONS = {"ablations": ("table2", "table3", "fig7")}
 # a method of this group (hours on a CPU: the reference inverse projection) is selected by its
@@ -67,6 +67,9 @@ class MethodConf:
     score_network: Optional[NetworkConf] = None  # noqa: UP045 (OmegaConf needs Optional)
     protocols: list[str] = field(default_factory=lambda: [DEFAULT_PROTOCOL])
     by_protocol: dict[str, ProtocolConf] = field(default_factory=dict)
+    # the method this one is at another training seed (its network's `train.seed`): its rows
+    # join that method's in the seed spread (corri2p.report.seeds)
+    seed_of: str = ""
 
 
 def method_configs_dir() -> Path:

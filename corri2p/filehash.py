@@ -51,12 +51,18 @@ def checksum_matches(path: str | Path) -> bool | None:
     return rec.read_text().strip() == sha256_file(path)
 
 
-def test_set_digest(pair_ids: Iterable[str], T_cam_pc: np.ndarray) -> str:
+def test_set_digest(pair_ids: Iterable[str], T_cam_pc: np.ndarray,
+                    derivation: str | None = None) -> str:
     """The fingerprint of a test set from its content: sha256 (hex) of its pair ids, each
     followed by a newline (UTF-8), then its frozen poses ``T_cam_pc`` (M, 4, 4) as
-    little-endian float64 in C order. One definition for the prep, which records it in
-    ``test.h5`` and ``test_poses.csv``, and for
+    little-endian float64 in C order, then, for a derived (corrupted) test set only, the bytes
+    ``derivation\n`` and its ``derivation`` attribute (JSON text, UTF-8), which names its
+    parent, corruption, severity and seed: a derived set that keeps the poses (an image
+    corruption) still has its own fingerprint. One definition for the prep and the derived
+    sets, which record it in ``test.h5`` and ``test_poses.csv``, and for
     :func:`corri2p.eval.predictions.test_set_fingerprint`, which reads it from a file."""
     h = hashlib.sha256("".join(f"{i}\n" for i in pair_ids).encode())
     h.update(np.ascontiguousarray(np.asarray(T_cam_pc, dtype="<f8")).tobytes())
+    if derivation is not None:
+        h.update(b"derivation\n" + derivation.encode())
     return h.hexdigest()

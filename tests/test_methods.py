@@ -80,7 +80,10 @@ def test_groups_resolve():
     assert len(names(["table3"])) == 4 and "corri2p_noattn" in names(["fig7"])
     abl = set(names(["ablations"]))
     assert abl >= set(names(["table2", "table3", "fig7"])) and "grid_cls_epnp" not in abl
-    assert len(SHIPPED) == 20
+    assert len(SHIPPED) == 28
+    seeds = names(["seeds"])
+    assert len(seeds) == 8 and all(SHIPPED[n].conf.seed_of for n in seeds)
+    assert not set(seeds) & set(names(["table1"]))  # their rows join Table I's as a spread
     assert names(["all"]) == [n for n in SHIPPED if "reference" not in n]  # hours: by name only
     assert names(["reference"]) == ["deepi2p_2d_reference@official",
                                     "deepi2p_3d_reference@official"]

@@ -125,7 +125,9 @@ def test_headline_table_is_short_and_plain(folder):
 def test_committed_headline_tables():
     for d in (LB / "synth-kitti", LB / "synth-nuscenes"):
         header, rows = _md_table(d / "table1_registration.md")
-        assert header == HEADLINE and rows
+        # synthetic KITTI's corrected rows have seed rows: their spread is one more column
+        seeds = ["succ. over training seeds"] if d.name == "synth-kitti" else []
+        assert header == HEADLINE + seeds and rows
         text = (d / "table1_registration.md").read_text()
         assert not re.search(r"\d[eE][+-]?\d", text), d
         entries = {e.name for e in load_entries(d) if "table1" in e.groups}

@@ -116,6 +116,10 @@ class BenchConf:
     net: dict[str, Any] = field(default_factory=dict)
     # per method name: a layer over its pipeline options
     method: dict[str, Any] = field(default_factory=dict)
+    # the robustness run (corri2p.bench.robust, docs/ROBUSTNESS.md): corruptions (names,
+    # families or `all`) whose derived test sets every method is also scored on; [] for none
+    robust: list[str] = field(default_factory=list)
+    robust_severities: list[int] = field(default_factory=lambda: [1, 2, 3])
 
 
 # the numeric keys of BenchConf and the values they may take
@@ -273,10 +277,11 @@ class Workspace:
     others: list[str]
     dropped: list[str]
     t0: float
+    test_path: Path | None = None  # another test file than data/test.h5 (a derived set)
 
     @property
     def test_file(self) -> Path:
-        return self.data / "test.h5"
+        return self.test_path or self.data / "test.h5"
 
     @property
     def memo(self) -> Path:
@@ -513,6 +518,7 @@ def _run_record(ws: Workspace, plan: Plan, networks: dict[tuple[str, str], Netwo
                 ) -> dict[str, Any]:
     """``run.json`` of this run alone (:func:`corri2p.bench.merge.merge_runs` merges it)."""
     from ..eval.results import protocol_of
+    from ..robust.derive import read_derivation
 
     conf = ws.conf
     runs = list({id(n): n for n in networks.values()}.values())
@@ -533,6 +539,8 @@ def _run_record(ws: Workspace, plan: Plan, networks: dict[tuple[str, str], Netwo
         "method_overrides": {k: v for k, v in conf_to_dict(conf.method).items()
                              if k in configs},
         "skipped_frames": {"count": len(ws.skipped), "frames": ws.skipped},
+        **({"derivation": derivation} if (derivation := read_derivation(ws.test_file))
+           else {}),
     }
 
 

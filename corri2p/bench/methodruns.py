@@ -206,6 +206,9 @@ def score_run(run: MethodRun, conf: DictConfig, data: Path, test_file: Path, tes
                                for r, n in nets.items()},
             "train_steps": {r: train_steps(n.tconf, n.folder, data) for r, n in nets.items()},
             "train_seconds": {r: train_seconds(n.folder) for r, n in nets.items()},
+            "train_seed": {r: int(n.tconf.seed) for r, n in nets.items()},
             "config": relative(m.path)}
+    if m.conf.get("seed_of"):  # this method's rows join seed_of's in the seed spread
+        info["seed_of"] = str(m.conf.seed_of)
     return Entry(m.name, m.label, "method", m.groups, test_set, scores, attrs,
                  relative(run.predictions), info)

@@ -483,7 +483,7 @@ def _assemble_split(out: Path, staging: Path, tasks: Sequence[Task], split: str,
     return n
 
 
-def _write_test_poses(out: Path) -> Path | None:
+def write_test_poses(out: Path) -> Path | None:
     path = out / "test.h5"
     if not path.exists():
         return None
@@ -492,9 +492,12 @@ def _write_test_poses(out: Path) -> Path | None:
     with PairFile(path) as f:
         ids = f.pair_ids
         T = f.field("T_cam_pc")[:]
+        derivation = f.field("T_cam_pc").file.attrs.get("derivation")  # a derived test set
+    if isinstance(derivation, bytes):
+        derivation = derivation.decode()
     csv_path = out / "test_poses.csv"
     text = io.StringIO(newline="")
-    text.write(f"# test_set: {test_set_digest(ids, T)}\n")  # readers: comment="#"
+    text.write(f"# test_set: {test_set_digest(ids, T, derivation)}\n")  # readers: comment="#"
     w = csv.writer(text)
     w.writerow(["pair_id"] + [f"T_cam_pc_{r}{c}" for r in range(4) for c in range(4)])
     for pid, M in zip(ids, T):
@@ -737,7 +740,7 @@ def _finish(job: _Job, timings: dict[str, float], allow_skips: bool) -> PrepResu
     t_assemble = time.perf_counter()
     counts = _assemble(out, staging, tasks, job.attrs, job.crop_hw, job.compression,
                        redo=lambda task: _run_one(job.process, task, job.params, str(staging)))
-    poses = _write_test_poses(out)
+    poses = write_test_poses(out)
     timings["assemble"] = time.perf_counter() - t_assemble
     outputs = [out / f"{s}.h5" for s in counts if (out / f"{s}.h5").exists()]
     if poses is not None:

@@ -109,7 +109,8 @@ def restrict(pred: Predictions, pair_ids: list[str]) -> Predictions:
 def test_set_fingerprint(test_file: str | Path) -> str:
     """The identity of a test set, from its content only: sha256 (hex) of its pair ids, each
     followed by a newline (UTF-8), then its frozen poses ``T_cam_pc`` as little-endian float64
-    in C order (:func:`corri2p.filehash.test_set_digest`); no attribute is hashed, so the
+    in C order (:func:`corri2p.filehash.test_set_digest`), and for a derived test set its
+    ``derivation`` attribute; no other attribute is hashed, so the
     recorded one (:func:`recorded_test_set`) does not change it. A predictions file carries it
     as the ``test_set`` attribute (docs/FORMAT.md computes it with plain h5py); a file of
     another test set (other pairs or other poses) has another one."""
@@ -118,9 +119,12 @@ def test_set_fingerprint(test_file: str | Path) -> str:
         with h5py.File(test_file, "r") as t:
             ids = [s.decode() if isinstance(s, bytes) else str(s) for s in t["pair_id"][:]]
             T = np.asarray(t["T_cam_pc"][:], dtype="<f8")
+            derivation = t.attrs.get("derivation")
     except (OSError, KeyError) as e:
         raise InputError(test_file, f"not a readable test pair file ({e})") from None
-    return test_set_digest(ids, T)
+    if isinstance(derivation, bytes):
+        derivation = derivation.decode()
+    return test_set_digest(ids, T, None if derivation is None else str(derivation))
 
 
 def recorded_test_set(test_file: str | Path) -> str | None:

@@ -83,7 +83,7 @@ __all__ = ["GROUPS", "PROFILES", "SLOW_GROUP", "ENV", "ProtocolConf", "ListedCon
            "method_configs_dir", "method_dirs", "load_family", "load_method", "load_methods",
            "select",
            "describe_methods", "read_configs", "network_train_conf", "network_train_layers",
-           "explain_train_key", "data_image_hw", "data_kind"]
+           "explain_train_key", "data_image_hw", "data_kind", "train_seed"]
 
 BUILTIN_FAMILIES = ("corri2p", "deepi2p")
 
@@ -336,7 +336,33 @@ def load_methods(extra_dirs: Iterable[str | Path] = (), check_training: bool = T
                 if strict or d.resolve() == shipped:
                     raise
                 out.broken[path.stem] = str(e)
+    _check_seed_of(out)
     return out
+
+
+def _check_seed_of(methods: Methods) -> None:
+    """A ``seed_of`` names a loaded method of the same family and pipeline that is itself no
+    other's seed, and a network trained at another seed (``network.train.seed``)."""
+    for m in methods.values():
+        base = str(m.conf.get("seed_of") or "")
+        if not base:
+            continue
+        where = f"{m.path}: seed_of"
+        b = methods.get(base)
+        if b is None:
+            raise Corri2pError(f"{where}: no method {base!r}")
+        if b.conf.get("seed_of"):
+            raise Corri2pError(f"{where}: {base!r} is itself a seed of {b.conf.seed_of!r}")
+        if (b.family.name, b.conf.pipeline) != (m.family.name, m.conf.pipeline):
+            raise Corri2pError(f"{where}: {base!r} is another family or pipeline")
+        if train_seed(m) == train_seed(b):
+            raise Corri2pError(f"{where}: its network trains at {base!r}'s seed "
+                               f"{train_seed(b)} (set network.train.seed)")
+
+
+def train_seed(m: Method, role: str = "network") -> int:
+    """The training seed a method's config gives its network ``role`` (0 by default)."""
+    return int((m.networks()[role].train or {}).get("seed", 0))
 
 
 def _in_group(m: Method, group: str) -> bool:

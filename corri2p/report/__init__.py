@@ -24,6 +24,11 @@ def run_and_report(conf: DictConfig) -> Path:
     then ``write_leaderboards`` of its folder; return the folder."""
     from ..bench.harness import run_benchmark
 
-    out = run_benchmark(conf)
+    if getattr(conf, "robust", None):  # the clean run, then every derived set (ROBUSTNESS.md)
+        from ..bench.robust import run_robustness
+
+        out = run_robustness(conf)
+    else:
+        out = run_benchmark(conf)
     write_leaderboards(out)
     return out

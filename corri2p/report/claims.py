@@ -26,6 +26,7 @@ from ..metrics.paired import compare_paired, mean_ci, paired_mean_diff_ci
 from ..safewrite import atomic_text
 from .escape import csv_cells, md_text
 from .rows import split_name
+from .seeds import seed_rows_of, train_seed
 
 __all__ = ["Claim", "Verdict", "load_claims", "check_claims", "write_claims", "CLAIMS_FILE",
            "VERDICTS", "summary_line"]
@@ -68,6 +69,9 @@ class Verdict:
     p_mcnemar: float = float("nan")
     n_pairs: int = 0
     missing: list[str] = field(default_factory=list)
+    # with rows at other training seeds: the verdict of each seed pairing (a's seed, b's
+    # seed) -> verdict; ``verdict`` combines them, the values are the seed-0 rows'
+    pairings: dict[tuple[int, int], str] = field(default_factory=dict)
 
 
 def load_claims(path: str | Path = CLAIMS_FILE) -> list[Claim]:
@@ -112,7 +116,47 @@ def _side(lo: float, hi: float, lower: bool) -> str:
     return "not decided at this size"
 
 
-def _measure(c: Claim, protocol: str, by_name: dict[str, Entry]) -> Verdict:
+def combine(verdicts: list[str]) -> str:
+    """The verdict of a claim over its seed pairings: ``holds`` (or ``reversed``) only when
+    every pairing holds (is reversed); ``not measured`` when none was measured; otherwise
+    ``not decided at this size``."""
+    if not verdicts or all(v == "not measured" for v in verdicts):
+        return "not measured"
+    for v in ("holds", "reversed"):
+        if all(x == v for x in verdicts):
+            return v
+    return "not decided at this size"
+
+
+def _measure(c: Claim, protocol: str, by_name: dict[str, Entry],
+             entries: list[Entry] | None = None) -> Verdict:
+    """Claim ``c`` under ``protocol``: on the rows themselves, and where they have rows at
+    other training seeds (:mod:`.seeds`) on every pairing of a seed of ``a`` with one of
+    ``b``, combined by :func:`combine` (the values shown are the rows' own)."""
+    v = _measure_rows(c, protocol, by_name)
+    if v.verdict == "rows missing" or not entries:
+        return v
+    names = [_row(c.a, protocol)] + ([_row(c.b, protocol)] if c.kind == "better" else [])
+    sides = [[(train_seed(by_name[n]), by_name[n])] + [(train_seed(e), e)
+                                                       for e in seed_rows_of(entries, n)]
+             for n in names]
+    if all(len(side) == 1 for side in sides):
+        return v
+    if len(sides) == 1:
+        sides.append([(0, None)])
+    own = (sides[0][0][1], sides[1][0][1])  # the rows themselves: measured above
+    for sa, ea in sides[0]:
+        for sb, eb in sides[1]:
+            if ea is own[0] and eb is own[1]:
+                v.pairings[(sa, sb)] = v.verdict
+                continue
+            rows = {names[0]: ea, **({names[1]: eb} if eb is not None else {})}
+            v.pairings[(sa, sb)] = _measure_rows(c, protocol, rows).verdict
+    v.verdict = combine(list(v.pairings.values()))
+    return v
+
+
+def _measure_rows(c: Claim, protocol: str, by_name: dict[str, Entry]) -> Verdict:
     names = [_row(c.a, protocol)] + ([_row(c.b, protocol)] if c.kind == "better" else [])
     missing = [n for n in names if n not in by_name]
     if missing:
@@ -152,7 +196,7 @@ def check_claims(entries: list[Entry], claims: list[Claim] | None = None,
     if protocols is None:
         seen = {split_name(e.name)[1] for e in entries if e.source == "method"}
         protocols = tuple(["corrected"] + sorted(seen - {"corrected"}))
-    return [_measure(c, p, by_name) for c in claims for p in protocols]
+    return [_measure(c, p, by_name, entries) for c in claims for p in protocols]
 
 
 def _fmt(v: Verdict) -> str:
@@ -184,7 +228,19 @@ def claims_frame(verdicts: list[Verdict]) -> pd.DataFrame:
         "protocol": v.protocol, "rows": " vs ".join(v.rows), "metric": v.claim.metric,
         "value_a": v.value_a, "value_b": v.value_b, "diff": v.diff, "ci95_low": v.ci_low,
         "ci95_high": v.ci_high, "p_mcnemar": v.p_mcnemar, "pairs": v.n_pairs,
-        "measured": _fmt(v), "verdict": v.verdict} for v in verdicts])
+        "measured": _fmt(v), "seed pairings": _pairings(v), "verdict": v.verdict}
+        for v in verdicts])
+
+
+def _pairings(v: Verdict) -> str:
+    """``9 seed pairings: 7 hold, 2 not decided at this size`` (``""`` without seeds)."""
+    if not v.pairings:
+        return ""
+    counts = {k: sum(x == k for x in v.pairings.values()) for k in VERDICTS}
+    words = {"holds": "hold"}
+    n = len(v.pairings)
+    return (f"{n} seed pairing{'s' if n > 1 else ''}: "
+            + ", ".join(f"{k_n} {words.get(k, k)}" for k, k_n in counts.items() if k_n))
 
 
 def summary_line(verdicts: list[Verdict]) -> str:
@@ -205,6 +261,9 @@ def write_claims(folder: Path, entries: list[Entry], dataset: str) -> list[Path]
     shown = pd.DataFrame({"source": df["source"], "claim": df["claim"].map(md_text),
                           "protocol": df["protocol"], "measured (95 % interval)":
                           df["measured"], "verdict": df["verdict"]})
+    seeded = bool(len(df)) and bool((df["seed pairings"] != "").any())
+    if seeded:
+        shown.insert(4, "over training seeds", df["seed pairings"])
     body = shown.to_markdown(index=False, disable_numparse=True) if len(shown) else ""
     text = (f"# The paper's claims, checked: {dataset}\n\n"
             "Each claim the CorrI2P paper makes from its tables, measured on this folder's rows "
@@ -213,7 +272,13 @@ def write_claims(folder: Path, entries: list[Entry], dataset: str) -> list[Path]
             "success flags), or a mean against a value. **holds**: the interval lies on the "
             "claimed side; **reversed**: on the other; **not decided at this size**: it covers "
             "the boundary (more test pairs or training would be needed); **rows missing**: "
-            "this folder lacks a row the claim needs. Claims are data: "
+            "this folder lacks a row the claim needs. "
+            + ("Where a row has rows at other training seeds ([seeds.md](seeds.md)), the claim "
+               "is measured for every pairing of a seed of row a with a seed of row b (the "
+               "measured values are the rows' own, seed 0) and **holds** (or is "
+               "**reversed**) only when every pairing does; otherwise it is not decided. "
+               if seeded else "")
+            + "Claims are data: "
             "`corri2p/report/claims.yaml`. All columns: [claims.csv](claims.csv).\n\n"
             f"{len(verdicts)} checks: {summary_line(verdicts)}.\n\n{body}\n")
     atomic_text(md, text)

@@ -26,7 +26,10 @@ from ..settings import leaderboards_dir
 from .claims import write_claims
 from .escape import csv_cells, md_label
 from .figures import FIGURES, fig_histograms, fig_matching_recall, fig_registration_recall
+from .robustness import FIGURE as ROBUST_FIGURE
+from .robustness import write_robustness
 from .rows import MethodResult, rows_of
+from .seeds import success_spreads, write_seeds
 from .tables import TABLES, Table, build_tables, card
 
 __all__ = ["write_leaderboards", "write_root_index", "write_table", "TABLES", "FIGURES"]
@@ -84,10 +87,13 @@ def _write_leaderboards(out: Path, examples: int) -> list[Path]:
         raise Corri2pError(f"{out}: no run.json with the protocol")
     results, stale = rows_of(entries, run.get("test_set"), run.get("protocol"))
     written: list[Path] = []
-    for table in build_tables(results, protocol):
-        written += write_table(table, out, protocol)
     shown = {r.spec.name for r in results}  # (rows of another test set left out)
-    written += write_claims(out, [e for e in entries if e.name in shown], protocol["dataset"])
+    scored = [e for e in entries if e.name in shown]
+    for table in build_tables(results, protocol, success_spreads(scored)):
+        written += write_table(table, out, protocol)
+    written += write_claims(out, scored, protocol["dataset"])
+    written += write_seeds(out, scored, protocol["dataset"])
+    written += write_robustness(out)
     for fig in (fig_registration_recall(results, out / "fig6_registration_recall.png"),
                 fig_matching_recall(results, out / "fig7_matching_recall.png"),
                 fig_histograms(results, out / "fig8_error_histograms.png")):
@@ -104,6 +110,10 @@ def _write_leaderboards(out: Path, examples: int) -> list[Path]:
     for name in drawn - {p.name for p in written}:  # a figure of an earlier run's rows
         (out / name).unlink(missing_ok=True)
     written.append(_write_index(out, written, protocol, results, run, stale))
+    if out.parent.name == "robust" and (out.parent.parent / "results.json").is_file():
+        # a derived test set's folder (corri2p.bench.robust): its parent's robustness table
+        with folder_lock(out.parent.parent, "writing its robustness table"):
+            written += write_robustness(out.parent.parent)
     if out.resolve().parent == leaderboards_dir().resolve():  # a folder of the suite's index
         publish(out.parent)
     else:  # a folder of its own: its own page
@@ -160,6 +170,12 @@ def _write_index(out: Path, written: list[Path], protocol: dict[str, Any],
             lines.append(f"- [{title}]({name}.md) ([CSV]({name}.csv))")
     if "claims.md" in names:
         lines.append("- [The paper's claims, checked](claims.md) ([CSV](claims.csv))")
+    if "seeds.md" in names:
+        lines.append("- [Training seeds](seeds.md) ([CSV](seeds.csv))")
+    if "robustness.md" in names:
+        lines.append(f"- [Robustness: derived test sets](robustness.md) ([CSV](robustness.csv),"
+                     f" [figure]({ROBUST_FIGURE}); one folder of scored rows per set in "
+                     "[robust/](robust/))")
     lines += ["", "## Figures", ""]
     for name, title in FIGURES.items():
         if name in names:

@@ -21,7 +21,10 @@ from ..eval.results import load_entries, read_run
 from ..logs import get_logger
 from ..safewrite import atomic_text
 from .figures import FIGURES
+from .robustness import FIGURE as ROBUST_FIGURE
+from .robustness import family_summary, summary_text
 from .rows import rows_of
+from .seeds import success_spreads
 from .tables import TABLES, build_tables, card
 
 __all__ = ["write_page", "write_folder_page", "PAGE"]
@@ -151,7 +154,9 @@ def _folder_section(folder: Path, root: Path) -> str:
             info.append("Overrides of the profile: " + "; ".join(
                 f"<code>{_e(k)}</code> {_e(jsonio.dumps(v))}" for k, v in sorted(over.items())))
         parts.append('<div class="card">' + "<br>".join(info) + "</div>")
-        for table in build_tables(results, protocol):
+        shown = {r.spec.name for r in results}
+        seeds = success_spreads([e for e in entries if e.name in shown])
+        for table in build_tables(results, protocol, seeds):
             if not len(table.md):
                 continue
             marks = list(table.csv["source"] == "submission") if "source" in table.csv else None
@@ -161,11 +166,29 @@ def _folder_section(folder: Path, root: Path) -> str:
                       f'<a href="{href}{table.name}.csv">{table.name}.csv</a>.</p>']
     claims = folder / "claims.csv"
     if claims.is_file() and claims.stat().st_size > 1:
-        df = pd.read_csv(claims)[["source", "claim", "protocol", "measured", "verdict"]]
+        df = pd.read_csv(claims, keep_default_na=False)
+        cols = ["source", "claim", "protocol", "measured", "seed pairings", "verdict"]
+        df = df[[c for c in cols if c in df and (c != "seed pairings" or (df[c] != "").any())]]
         parts += ["<h3>The paper's claims, checked</h3>", _table_html(df, f"{name}-claims"),
                   f'<p class="note">Per protocol, the measured difference with its paired '
                   f'bootstrap 95 % interval and the verdict; <a href="{href}claims.md">'
                   f'claims.md</a>, <a href="{href}claims.csv">claims.csv</a>.</p>']
+    if (folder / "seeds.md").is_file():
+        parts.append(f'<p class="note">Rows at several training seeds: <a href="{href}'
+                     f'seeds.md">seeds.md</a>, <a href="{href}seeds.csv">seeds.csv</a>.</p>')
+    robust = folder / "robustness.csv"
+    if robust.is_file() and robust.stat().st_size > 1:
+        shown = summary_text(family_summary(pd.read_csv(robust)))
+        parts += ["<h3>Robustness: derived test sets</h3>",
+                  _table_html(shown, f"{name}-robustness"),
+                  f'<p class="note">mRR: success on a corrupted set / success on the clean '
+                  f'one, averaged over a family; every set and interval: <a href="{href}'
+                  f'robustness.md">robustness.md</a>, <a href="{href}robustness.csv">'
+                  f'robustness.csv</a>.</p>']
+        if (folder / ROBUST_FIGURE).is_file():
+            src = (folder / ROBUST_FIGURE).relative_to(root).as_posix()
+            parts.append(f'<figure><img src="{_e(src)}" alt="robustness"><figcaption>'
+                         "Success against severity, per corruption</figcaption></figure>")
     for fig, title in FIGURES.items():
         if (folder / fig).is_file():
             src = (folder / fig).relative_to(root).as_posix()

@@ -220,3 +220,13 @@ corri2p_noattn:
   label: CorrI2P w/o attention (GT overlap)
 corri2p_fastpnp:
   label: CorrI2P (pnp_default)
+# Table I's corrected rows with their networks trained at other seeds (seeds.md; no paper
+# numbers: the paper reports one training run)
+corri2p_seed1: {label: CorrI2P (seed 1)}
+corri2p_seed2: {label: CorrI2P (seed 2)}
+grid_cls_epnp_seed1: {label: Grid Cls. + EPnP (seed 1)}
+grid_cls_epnp_seed2: {label: Grid Cls. + EPnP (seed 2)}
+deepi2p_3d_seed1: {label: DeepI2P (3D) (seed 1)}
+deepi2p_3d_seed2: {label: DeepI2P (3D) (seed 2)}
+deepi2p_2d_seed1: {label: DeepI2P (2D) (seed 1)}
+deepi2p_2d_seed2: {label: DeepI2P (2D) (seed 2)}

@@ -10,12 +10,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pandas as pd
+
 from ..eval.results import load_entries, read_run
 from ..textblock import replace_block
 from .claims import check_claims, summary_line
 from .escape import md_label, md_text
 from .page import UNREADABLE
+from .robustness import family_summary
 from .rows import rows_of
+from .seeds import spread_text, success_spreads
 from .tables import fmt_num, fmt_pct
 
 __all__ = ["BEGIN", "END", "results_block", "update_readme"]
@@ -48,8 +52,23 @@ def _folder_block(folder: Path, rel: str) -> list[str]:
                      f"{fmt_pct(a['accuracy'])} | {succ} | {fmt_num(s['rte_median'])} m / "
                      f"{fmt_num(s['rre_median'])}° |")
     lines.append("")
+    shown = {r.spec.name for r in results}
+    seeds = success_spreads([e for e in entries if e.name in shown])
+    seeded = [r for r in rows if r.spec.name in seeds]
+    if seeded:
+        lines += [f"Over training seeds ([{rel}/seeds.md]({rel}/seeds.md)), succ. (5 m, 10°): "
+                  + "; ".join(f"{md_label(r.spec.label)} ({r.spec.protocol}) "
+                              f"{spread_text(seeds[r.spec.name])}" for r in seeded) + ".", ""]
+    robust = folder / "robustness.csv"
+    if robust.is_file() and robust.stat().st_size > 1:
+        summary = family_summary(pd.read_csv(robust))
+        fams = [c for c in summary.columns if c.endswith(" mRR")]
+        lines += [f"Robustness ([{rel}/robustness.md]({rel}/robustness.md); mRR: corrupted / "
+                  "clean success, per family): " + "; ".join(
+                      f"{md_label(r['method'])} ({r['protocol']}) " + ", ".join(
+                          f"{c[:-4]} {r[c]:.2f}" for c in fams if pd.notna(r[c]))
+                      for _, r in summary.iterrows()) + ".", ""]
     if (folder / "claims.md").is_file():
-        shown = {r.spec.name for r in results}
         verdicts = check_claims([e for e in entries if e.name in shown])
         held = [v for v in verdicts if v.verdict in ("holds", "reversed")]
         lines += [f"The paper's claims ([{rel}/claims.md]({rel}/claims.md)): "

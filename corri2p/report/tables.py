@@ -24,7 +24,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from ..metrics.seeds import SeedSpread
 from .rows import MethodResult
+from .seeds import spread_text
 
 __all__ = ["TABLES", "Table", "build_tables", "fmt_num", "fmt_pm", "fmt_pct", "card"]
 
@@ -155,10 +157,25 @@ def _protocol_cols(r: MethodResult, protocol: dict[str, Any]) -> dict[str, Any]:
             "evaluation": r.spec.protocol}
 
 
+def _seed_csv(s: SeedSpread | None) -> dict[str, Any]:
+    nan = float("nan")
+    return {"seeds": " ".join(map(str, s.seeds)) if s else "",
+            "succ. rate seed mean": s.mean if s else nan,
+            "succ. rate seed sd": s.sd if s else nan,
+            "succ. rate seed min": s.low if s else nan,
+            "succ. rate seed max": s.high if s else nan,
+            "succ. rate pooled 95% CI low": s.pooled_ci_low if s else nan,
+            "succ. rate pooled 95% CI high": s.pooled_ci_high if s else nan}
+
+
 def _accuracy_table(name: str, results: Sequence[MethodResult], protocol: dict[str, Any],
                     group: str, lead: Callable[[MethodResult], tuple[dict, dict]],
-                    median_one_col: bool, sort: str | None = None) -> Table:
-    """``lead(r)`` gives the leading (CSV, Markdown) columns of a row."""
+                    median_one_col: bool, sort: str | None = None,
+                    seeds: dict[str, SeedSpread] | None = None) -> Table:
+    """``lead(r)`` gives the leading (CSV, Markdown) columns of a row; ``seeds``: the success
+    rate's spread over training seeds of the rows that have one, by row name."""
+    seeds = seeds or {}
+    with_seeds = any(r.spec.name in seeds for r in results if group in r.spec.groups)
     csv_rows, md_rows = [], []
     rows = [r for r in results if group in r.spec.groups]
     mixed = len({r.spec.protocol for r in rows}) > 1 or group == "table1"
@@ -168,14 +185,18 @@ def _accuracy_table(name: str, results: Sequence[MethodResult], protocol: dict[s
             paper = paper.get(group, {})
         lead_csv, lead_md = lead(r)
         c = _accuracy_csv(r, paper)
-        csv_rows.append({**lead_csv, "protocol": r.spec.protocol, **c, "method id": r.spec.name,
-                         "source": r.spec.source, "network": r.spec.network,
-                         **_protocol_cols(r, protocol)})
+        csv_rows.append({**lead_csv, "protocol": r.spec.protocol, **c,
+                         **(_seed_csv(seeds.get(r.spec.name)) if with_seeds else {}),
+                         "method id": r.spec.name, "source": r.spec.source,
+                         "network": r.spec.network, **_protocol_cols(r, protocol)})
         if mixed:
             lead_md = {**lead_md, "protocol": r.spec.protocol}
         md = _accuracy_md(c, median_one_col)
         if any(o.spec.network for o in rows):
             md["network"] = r.spec.network
+        if with_seeds:
+            sp = seeds.get(r.spec.name)
+            md["succ. over training seeds"] = spread_text(sp) if sp else ""
         md_rows.append({**lead_md, **md})
     csv, md = pd.DataFrame(csv_rows), pd.DataFrame(md_rows)
     if sort and len(csv):
@@ -190,13 +211,20 @@ def _accuracy_table(name: str, results: Sequence[MethodResult], protocol: dict[s
             "trained by this run, and its training steps. The CSV adds the bootstrap 95 % "
             "intervals of both rates and the all-pairs means (official code), which failed pairs "
             "dominate.")
+    if with_seeds:
+        note += (" `succ. over training seeds`: the same method with its network trained at "
+                 "other seeds (same config and budget): the mean ± sd of the seeds' success "
+                 "rates, their range, and the pooled rate's bootstrap 95 % interval over the "
+                 "test pairs ([seeds.md](seeds.md)); the row's own numbers are seed "
+                 f"{'/'.join(sorted({str(s.seeds[0]) for s in seeds.values()}))}'s.")
     return Table(name, csv, md, note)
 
 
-def _table1(results: Sequence[MethodResult], protocol: dict[str, Any]) -> Table:
+def _table1(results: Sequence[MethodResult], protocol: dict[str, Any],
+            seeds: dict[str, SeedSpread] | None = None) -> Table:
     return _accuracy_table("table1_registration", results, protocol, "table1",
                            lambda r: ({"method": r.spec.label}, {"method": r.spec.label}),
-                           median_one_col=False)
+                           median_one_col=False, seeds=seeds)
 
 
 def _table2(results: Sequence[MethodResult], protocol: dict[str, Any]) -> Table:
@@ -306,6 +334,9 @@ def _table5(results: Sequence[MethodResult], protocol: dict[str, Any]) -> Table:
     return Table("table5_overlap", csv, md, note)
 
 
-def build_tables(results: Sequence[MethodResult], protocol: dict[str, Any]) -> list[Table]:
-    """Every table of ``results`` (rows of no table give an empty table)."""
-    return [f(results, protocol) for f in (_table1, _table2, _table3, _table4, _table5)]
+def build_tables(results: Sequence[MethodResult], protocol: dict[str, Any],
+                 seeds: dict[str, SeedSpread] | None = None) -> list[Table]:
+    """Every table of ``results`` (rows of no table give an empty table); ``seeds``: Table I's
+    success rates over training seeds, by row name (:mod:`.seeds`)."""
+    return [_table1(results, protocol, seeds)] + [
+        f(results, protocol) for f in (_table2, _table3, _table4, _table5)]

@@ -1,0 +1,11 @@
+# Table I's DeepI2P (2D) (corrected) with DeepI2P's network trained at seed 2 (deepi2p_2d.yaml is seed
+# 0): the seed spread of its row (docs/METHODS.md "Training seeds").
+family: deepi2p
+pipeline: inverse_projection
+options: {solver: inverse_projection_2d}
+groups: [seeds]
+seed_of: deepi2p_2d
+protocols: [corrected]
+network:
+  name: deepi2p_seed2
+  train: {seed: 2}
