@@ -39,6 +39,7 @@ if TYPE_CHECKING:
     from ..methods.config import Method
 
 __all__ = ["MethodRun", "PredictSpec", "PredictJob", "method_run", "predict_missing",
+           "prediction_jobs", "ordered_jobs",
            "predict_job", "score_run"]
 
 log = get_logger(__name__)
@@ -153,19 +154,38 @@ def predict_missing(runs: list[MethodRun], conf: DictConfig, data: Path, test_fi
                     test_fingerprint: str, lb: Path, bar: tqdm) -> None:
     """Predict every method run that must: in jobs of methods sharing networks
     (:func:`share_groups`), the longest first, ``conf.jobs`` processes at once."""
+    jobs = prediction_jobs(runs, conf, data, test_file, test_fingerprint, lb)
+    run_jobs(predict_job, ordered_jobs(jobs, conf.jobs), conf.jobs, bar, stage_line(bar))
+
+
+def prediction_jobs(runs: list[MethodRun], conf: DictConfig, data: Path, test_file: Path,
+                    test_fingerprint: str, lb: Path, seconds: dict[str, float] | None = None,
+                    label: str = "") -> list[tuple[float, Job[PredictJob]]]:
+    """The prediction jobs of :func:`predict_missing` with the seconds each took last time
+    (``seconds``, per method: by default read from ``lb``'s results; inf where unknown);
+    ``label`` is added to each job's description (e.g. the test set's name)."""
     todo = {r.method.name: (r, _spec(r, data, test_fingerprint)) for r in runs if r.predict}
-    seconds = predict_seconds(lb / "results.json")
+    if seconds is None:
+        seconds = predict_seconds(lb / "results.json")
     jobs = []
     for names in share_groups({n: tuple(sorted(s.runs.values())) for n, (_, s) in todo.items()},
                               seconds, conf.jobs):
         desc = names[0] + (f" (+{len(names) - 1} sharing its networks)" if len(names) > 1 else "")
         job = PredictJob(tuple(todo[n][1] for n in names), str(test_file), conf.device,
                          conf.max_test_pairs or None, conf.threads)
-        jobs.append((sum(seconds.get(n, math.inf) for n in names), Job(f"predict {desc}", job)))
+        jobs.append((sum(seconds.get(n, math.inf) for n in names),
+                     Job(f"predict {desc}{f' on {label}' if label else ''}", job)))
+    return jobs
+
+
+def ordered_jobs(jobs: list[tuple[float, Job[PredictJob]]], n_jobs: int
+                 ) -> list[Job[PredictJob]]:
+    """``jobs`` (seconds, job) in the order to run them: with more than one process the
+    longest first, so that no long job starts last and runs alone."""
     ordered = [j for _, j in jobs]
-    if conf.jobs > 1:  # longest first, so that no long job starts last and runs alone
+    if n_jobs > 1:
         ordered = longest_first(ordered, {j.desc: s for s, j in jobs})
-    run_jobs(predict_job, ordered, conf.jobs, bar, stage_line(bar))
+    return ordered
 
 
 def predict_job(job: PredictJob) -> int:

@@ -3,11 +3,13 @@ the run's methods with the clean run's networks, predicted and scored on every d
 (:mod:`corri2p.robust.derive`) of its prepared folder.
 
 It runs the clean benchmark first (its rows are the reference of every resilience rate; with
-the shipped zoo and a ``make bench`` before it, nothing is trained or predicted again), then,
-per derived set ``<corruption>-s<severity>``: derives it (or reuses it, verified), predicts
-every method on it (cached like the clean predictions, by the set's checksum) and writes its
-scored rows into ``<leaderboards>/robust/<set>/`` (``results.json``, ``per_pair/``,
-``run.json``): a leaderboard folder of its own, to which an outside method is submitted
+the shipped zoo and a ``make bench`` before it, nothing is trained or predicted again), then
+derives every set ``<corruption>-s<severity>`` (or reuses it, verified), ``jobs`` sets at once,
+predicts every method on every set (cached like the clean predictions, by the set's checksum)
+as one list of jobs over all sets, the longest first, so that the processes never wait for a
+set's slowest job and load torch once, and writes each set's scored rows into
+``<leaderboards>/robust/<set>/`` (``results.json``, ``per_pair/``, ``run.json``): a
+leaderboard folder of its own, to which an outside method is submitted
 exactly as to the clean one (``benchmark/evaluate.py --data <derived folder> --submit
 <that folder>``). The reporting layer's ``robustness.{csv,md}`` reads them all
 (:mod:`corri2p.report.robustness`).
@@ -28,7 +30,7 @@ from ..errors import Corri2pError
 from ..locks import folder_lock
 from ..logs import get_logger
 from ..robust.corruptions import SEVERITIES, select_corruptions
-from ..robust.derive import derive_test_set
+from ..robust.derive import derive_test_set, derived_folder
 from .harness import (
     Plan,
     Workspace,
@@ -42,7 +44,8 @@ from .harness import (
     write_results,
 )
 from .merge import other_rows
-from .methodruns import predict_missing
+from .methodruns import ordered_jobs, predict_job, predict_missing, prediction_jobs
+from .scheduler import Job, predict_seconds, run_jobs, stage_line
 
 __all__ = ["robust_sets", "robust_root", "run_robustness"]
 
@@ -88,13 +91,41 @@ def run_robustness(conf: DictConfig) -> Path:
                    file=sys.stderr, disable=None)
         train_missing(ws, networks, bar)
         _evaluate(ws, plan, networks, bar)
-        for name, severity in sets:
-            bar.set_description(f"derive {name} s{severity}")
-            folder = derive_test_set(ws.data, name, severity, int(conf.seed), progress=False)
-            _evaluate(_derived_workspace(ws, plan, folder), plan, networks, bar)
+        folders = _derive(ws.data, sets, int(conf.seed), int(conf.jobs), bar)
+        derived = [_derived_workspace(ws, plan, f) for f in folders]
+        runs = [resolve_method_runs(w, plan, networks) for w in derived]
+        seconds = predict_seconds(ws.lb / "results.json")  # the clean rows' times order the jobs
+        jobs = [j for w, r in zip(derived, runs)
+                for j in prediction_jobs(r, w.conf, w.data, w.test_file, w.test_fingerprint,
+                                         w.lb, seconds, w.lb.name)]
+        bar.total += sum(sum(x.predict for x in r) + len(r) + 1 for r in runs)
+        bar.refresh()
+        run_jobs(predict_job, ordered_jobs(jobs, int(conf.jobs)), int(conf.jobs), bar,
+                 stage_line(bar))
+        for w, r in zip(derived, runs):
+            write_results(w, plan, networks, score_runs(w, r, bar), bar)
         bar.close()
     log.info("robustness: %d derived sets in %.0f s", len(sets), time.perf_counter() - t0)
     return ws.lb
+
+
+def _derive(data: Path, sets: list[tuple[str, int]], seed: int, n_jobs: int, bar: tqdm
+            ) -> list[Path]:
+    """Derive (or reuse, verified) every set of ``sets`` of the prepared folder ``data``,
+    ``n_jobs`` processes at once; their folders, in the order of ``sets``."""
+    jobs = [Job(f"derive {name} s{severity}", (str(data), name, severity, seed))
+            for name, severity in sets]
+    bar.total += len(jobs)
+    bar.refresh()
+    run_jobs(_derive_one, jobs, n_jobs, bar, stage_line(bar))
+    return [derived_folder(data, name, severity, seed) for name, severity in sets]
+
+
+def _derive_one(arg: tuple[str, str, int, int]) -> int:
+    """One derivation of :func:`_derive` (a process's job)."""
+    data, name, severity, seed = arg
+    derive_test_set(data, name, severity, seed, progress=False)
+    return 1
 
 
 def _derived_workspace(ws: Workspace, plan: Plan, folder: Path) -> Workspace:
