@@ -123,108 +123,117 @@ def _sum_log1p(buf):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _costs(X, mode3d, PinT, PoutT, K, cu, cv, hu, hv, zw, c):
-    """The costs alone, per batch row (:func:`_block_norms`, :func:`_sum_log1p`)."""
-    buf = np.empty(PinT.shape[1] + PoutT.shape[1])
+def _costs(X, mode3d, PinT, PoutT, K, cu, cv, hu, hv, zw, c, bufs):
+    """The costs alone, per batch row (:func:`_block_norms`, :func:`_sum_log1p`); each row's
+    blocks' squared norms are left in ``bufs`` (B, blocks) for :func:`_normal`."""
     R, D = np.empty((3, 3)), np.empty((3, 3))
     P = X.shape[1]
     for b in range(X.shape[0]):
         _rotation(X[b], mode3d, R, D)
         _block_norms(R, X[b, P - 3], X[b, P - 2], X[b, P - 1], K, PinT, PoutT, cu, cv, hu, hv,
-                     zw, buf)
-        c[b] = _sum_log1p(buf)
+                     zw, bufs[b])
+        c[b] = _sum_log1p(bufs[b])
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _pass(X, mode3d, Pin, Pout, PinT, PoutT, K, cu, cv, hu, hv, zw, c, H, g):  # noqa: C901
+def _pass(X, mode3d, Pin, Pout, PinT, PoutT, K, cu, cv, hu, hv, zw, c, H, g):
     """Costs and normal equations (module doc): the blocks' norms first
-    (:func:`_block_norms`), then the Jacobians of the non-zero blocks only."""
-    nb = X.shape[0]
+    (:func:`_block_norms`), then the Jacobians of the non-zero blocks only (:func:`_normal`)."""
+    buf = np.empty(Pin.shape[0] + Pout.shape[0])
+    R, D = np.empty((3, 3)), np.empty((3, 3))
     P = H.shape[1]
+    for b in range(X.shape[0]):
+        _rotation(X[b], mode3d, R, D)
+        _block_norms(R, X[b, P - 3], X[b, P - 2], X[b, P - 1], K, PinT, PoutT, cu, cv, hu, hv,
+                     zw, buf)
+        c[b] = _sum_log1p(buf)
+        _normal(X[b], mode3d, R, D, buf, Pin, Pout, K, cu, cv, hu, hv, zw, H[b], g[b])
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _normal(x, mode3d, R, D, buf, Pin, Pout, K, cu, cv, hu, hv, zw, H, g):  # noqa: C901
+    """The normal equations ``H`` (P, P), ``g`` (P,) at the parameters ``x`` (its rotation
+    ``R`` and ``D``, :func:`_rotation`) from its blocks' squared norms ``buf``: the Jacobians
+    of the non-zero blocks only."""
+    P = H.shape[0]
     ni = Pin.shape[0]
     k00, k01, k02 = K[0, 0], K[0, 1], K[0, 2]
     k11, k12 = K[1, 1], K[1, 2]
-    buf = np.empty(ni + Pout.shape[0])
     Jrow = np.zeros((3, P))
     dpdx = np.zeros((3, P))
-    R, D = np.empty((3, 3)), np.empty((3, 3))
-    for b in range(nb):
-        _rotation(X[b], mode3d, R, D)
-        t0, t1, t2 = X[b, P - 3], X[b, P - 2], X[b, P - 1]
-        _block_norms(R, t0, t1, t2, K, PinT, PoutT, cu, cv, hu, hv, zw, buf)
-        c[b] = _sum_log1p(buf)
-        for i in range(P):
-            g[b, i] = 0.0
+    t0, t1, t2 = x[P - 3], x[P - 2], x[P - 1]
+    for i in range(P):
+        g[i] = 0.0
+        for j in range(P):
+            H[i, j] = 0.0
+    # the translation columns of dp/dx are the identity
+    for a in range(3):
+        for j in range(P):
+            dpdx[a, j] = 0.0
+        dpdx[a, P - 3 + a] = 1.0
+    for n in range(buf.shape[0]):
+        s = buf[n]
+        if not (s > 0.0 and s < np.inf):
+            continue
+        inside = n < ni
+        if inside:
+            X0, X1, X2 = Pin[n, 0], Pin[n, 1], Pin[n, 2]
+        else:
+            X0, X1, X2 = Pout[n - ni, 0], Pout[n - ni, 1], Pout[n - ni, 2]
+        q0 = R[0, 0] * X0 + R[0, 1] * X1 + R[0, 2] * X2
+        q1 = R[1, 0] * X0 + R[1, 1] * X1 + R[1, 2] * X2
+        q2 = R[2, 0] * X0 + R[2, 1] * X1 + R[2, 2] * X2
+        p0, p1, p2 = q0 + t0, q1 + t1, q2 + t2
+        iz = 1.0 / p2
+        u = (k00 * p0 + k01 * p1 + k02 * p2) * iz
+        v = (k11 * p1 + k12 * p2) * iz
+        # dp/dx: the rotation's columns (2D: dR/dyaw X; 3D: -[q]x J_l)
+        if mode3d:
+            for j in range(3):
+                a0, a1, a2 = D[0, j], D[1, j], D[2, j]
+                dpdx[0, j] = -(-q2 * a1 + q1 * a2)
+                dpdx[1, j] = -(q2 * a0 - q0 * a2)
+                dpdx[2, j] = -(-q1 * a0 + q0 * a1)
+        else:
+            dpdx[0, 0] = D[0, 0] * X0 + D[0, 1] * X1 + D[0, 2] * X2
+            dpdx[1, 0] = D[1, 0] * X0 + D[1, 1] * X1 + D[1, 2] * X2
+            dpdx[2, 0] = D[2, 0] * X0 + D[2, 1] * X1 + D[2, 2] * X2
+        # du/dp, dv/dp
+        izz = iz * iz
+        du0, du1, du2 = k00 * iz, k01 * iz, -(k00 * p0 + k01 * p1) * izz
+        dv1, dv2 = k11 * iz, -k11 * p1 * izz
+        w = 1.0 / (1.0 + s)
+        if inside:
+            r0 = max(abs(u - cu) - hu, 0.0)
+            r1 = max(abs(v - cv) - hv, 0.0)
+            r2 = zw * max(-p2, 0.0)
+            su = -1.0 if u < cu - hu else (1.0 if u > cu + hu else 0.0)
+            sv = -1.0 if v < cv - hv else (1.0 if v > cv + hv else 0.0)
+            gz = -zw if p2 < 0.0 else 0.0
             for j in range(P):
-                H[b, i, j] = 0.0
-        # the translation columns of dp/dx are the identity
-        for a in range(3):
+                Jrow[0, j] = su * (du0 * dpdx[0, j] + du1 * dpdx[1, j] + du2 * dpdx[2, j])
+                Jrow[1, j] = sv * (dv1 * dpdx[1, j] + dv2 * dpdx[2, j])
+                Jrow[2, j] = gz * dpdx[2, j]
+            nk = 3
+        else:
+            r0 = (hu - abs(u - cu)) + (hv - abs(v - cv))
+            r1, r2 = 0.0, 0.0
+            su = -1.0 if u - cu < 0.0 else (1.0 if u - cu > 0.0 else 0.0)
+            sv = -1.0 if v - cv < 0.0 else (1.0 if v - cv > 0.0 else 0.0)
             for j in range(P):
-                dpdx[a, j] = 0.0
-            dpdx[a, P - 3 + a] = 1.0
-        for n in range(buf.shape[0]):
-            s = buf[n]
-            if not (s > 0.0 and s < np.inf):
-                continue
-            inside = n < ni
-            if inside:
-                X0, X1, X2 = Pin[n, 0], Pin[n, 1], Pin[n, 2]
-            else:
-                X0, X1, X2 = Pout[n - ni, 0], Pout[n - ni, 1], Pout[n - ni, 2]
-            q0 = R[0, 0] * X0 + R[0, 1] * X1 + R[0, 2] * X2
-            q1 = R[1, 0] * X0 + R[1, 1] * X1 + R[1, 2] * X2
-            q2 = R[2, 0] * X0 + R[2, 1] * X1 + R[2, 2] * X2
-            p0, p1, p2 = q0 + t0, q1 + t1, q2 + t2
-            iz = 1.0 / p2
-            u = (k00 * p0 + k01 * p1 + k02 * p2) * iz
-            v = (k11 * p1 + k12 * p2) * iz
-            # dp/dx: the rotation's columns (2D: dR/dyaw X; 3D: -[q]x J_l)
-            if mode3d:
-                for j in range(3):
-                    a0, a1, a2 = D[0, j], D[1, j], D[2, j]
-                    dpdx[0, j] = -(-q2 * a1 + q1 * a2)
-                    dpdx[1, j] = -(q2 * a0 - q0 * a2)
-                    dpdx[2, j] = -(-q1 * a0 + q0 * a1)
-            else:
-                dpdx[0, 0] = D[0, 0] * X0 + D[0, 1] * X1 + D[0, 2] * X2
-                dpdx[1, 0] = D[1, 0] * X0 + D[1, 1] * X1 + D[1, 2] * X2
-                dpdx[2, 0] = D[2, 0] * X0 + D[2, 1] * X1 + D[2, 2] * X2
-            # du/dp, dv/dp
-            izz = iz * iz
-            du0, du1, du2 = k00 * iz, k01 * iz, -(k00 * p0 + k01 * p1) * izz
-            dv1, dv2 = k11 * iz, -k11 * p1 * izz
-            w = 1.0 / (1.0 + s)
-            if inside:
-                r0 = max(abs(u - cu) - hu, 0.0)
-                r1 = max(abs(v - cv) - hv, 0.0)
-                r2 = zw * max(-p2, 0.0)
-                su = -1.0 if u < cu - hu else (1.0 if u > cu + hu else 0.0)
-                sv = -1.0 if v < cv - hv else (1.0 if v > cv + hv else 0.0)
-                gz = -zw if p2 < 0.0 else 0.0
-                for j in range(P):
-                    Jrow[0, j] = su * (du0 * dpdx[0, j] + du1 * dpdx[1, j] + du2 * dpdx[2, j])
-                    Jrow[1, j] = sv * (dv1 * dpdx[1, j] + dv2 * dpdx[2, j])
-                    Jrow[2, j] = gz * dpdx[2, j]
-                nk = 3
-            else:
-                r0 = (hu - abs(u - cu)) + (hv - abs(v - cv))
-                r1, r2 = 0.0, 0.0
-                su = -1.0 if u - cu < 0.0 else (1.0 if u - cu > 0.0 else 0.0)
-                sv = -1.0 if v - cv < 0.0 else (1.0 if v - cv > 0.0 else 0.0)
-                for j in range(P):
-                    Jrow[0, j] = (-su * (du0 * dpdx[0, j] + du1 * dpdx[1, j] + du2 * dpdx[2, j])
-                                  - sv * (dv1 * dpdx[1, j] + dv2 * dpdx[2, j]))
-                nk = 1
-            for k in range(nk):
-                rk = r0 if k == 0 else (r1 if k == 1 else r2)
-                for i in range(P):
-                    wi = w * Jrow[k, i]
-                    g[b, i] += wi * rk
-                    for j in range(i, P):
-                        H[b, i, j] += wi * Jrow[k, j]
-        for i in range(P):
-            for j in range(i):
-                H[b, i, j] = H[b, j, i]
+                Jrow[0, j] = (-su * (du0 * dpdx[0, j] + du1 * dpdx[1, j] + du2 * dpdx[2, j])
+                              - sv * (dv1 * dpdx[1, j] + dv2 * dpdx[2, j]))
+            nk = 1
+        for k in range(nk):
+            rk = r0 if k == 0 else (r1 if k == 1 else r2)
+            for i in range(P):
+                wi = w * Jrow[k, i]
+                g[i] += wi * rk
+                for j in range(i, P):
+                    H[i, j] += wi * Jrow[k, j]
+    for i in range(P):
+        for j in range(i):
+            H[i, j] = H[j, i]
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -271,6 +280,8 @@ def _lm(X, lo, hi, max_iterations, ftol, xtol, dedupe_tol, alphas, mode3d, Pin, 
     H = np.zeros((B, P, P))
     G = np.zeros((B, P))
     _pass(X, mode3d, Pin, Pout, PinT, PoutT, K, cu, cv, hu, hv, zw, C, H, G)
+    nblocks = Pin.shape[0] + Pout.shape[0]
+    R, D = np.empty((3, 3)), np.empty((3, 3))
     Am = np.empty((P, P))
     rhs = np.empty(P)
     dx = np.empty(P)
@@ -304,7 +315,8 @@ def _lm(X, lo, hi, max_iterations, ftol, xtol, dedupe_tol, alphas, mode3d, Pin, 
                 for j in range(P):
                     cand[a * A + r, j] = min(max(X[b, j] - alphas[a] * dx[j], lo[j]), hi[j])
         cc = np.empty(na * A)
-        _costs(cand, mode3d, PinT, PoutT, K, cu, cv, hu, hv, zw, cc)
+        bufs = np.empty((na * A, nblocks))
+        _costs(cand, mode3d, PinT, PoutT, K, cu, cv, hu, hv, zw, cc, bufs)
         acc = np.zeros(A, np.bool_)
         pick = np.empty(A, np.int64)
         cn = np.empty(A)
@@ -319,16 +331,18 @@ def _lm(X, lo, hi, max_iterations, ftol, xtol, dedupe_tol, alphas, mode3d, Pin, 
         na_acc = 0
         for r in range(A):
             na_acc += acc[r]
+        # the accepted candidates' normal equations, from the norms their costs left
         xs = np.empty((na_acc, P))
+        Hn = np.zeros((na_acc, P, P))
+        Gn = np.zeros((na_acc, P))
         k = 0
         for r in range(A):
             if acc[r]:
                 xs[k] = cand[pick[r]]
+                _rotation(xs[k], mode3d, R, D)
+                _normal(xs[k], mode3d, R, D, bufs[pick[r]], Pin, Pout, K, cu, cv, hu, hv, zw,
+                        Hn[k], Gn[k])
                 k += 1
-        Cn = np.empty(na_acc)
-        Hn = np.zeros((na_acc, P, P))
-        Gn = np.zeros((na_acc, P))
-        _pass(xs, mode3d, Pin, Pout, PinT, PoutT, K, cu, cv, hu, hv, zw, Cn, Hn, Gn)
         k = 0
         for r in range(A):
             b = idx[r]
@@ -399,7 +413,8 @@ def frustum_pass(cost: FrustumCost, X: np.ndarray, want_normal: bool = True
         _pass(X, mode3d, _points(cost, "in"), _points(cost, "out"), _points(cost, "in", True),
               _points(cost, "out", True), K, *box, c, H, g)
     else:
-        _costs(X, mode3d, _points(cost, "in", True), _points(cost, "out", True), K, *box, c)
+        bufs = np.empty((B, len(_points(cost, "in")) + len(_points(cost, "out"))))
+        _costs(X, mode3d, _points(cost, "in", True), _points(cost, "out", True), K, *box, c, bufs)
     return c, H, g
 
 
