@@ -17,7 +17,7 @@ from ..errors import Corri2pError
 from ..metrics.paired import PairedComparison, compare_paired
 from .results import Entry, load_entries
 
-__all__ = ["FLAGS", "find_row", "aligned", "compare_rows", "format_comparison"]
+__all__ = ["FLAGS", "find_row", "aligned", "aligned_rows", "compare_rows", "format_comparison"]
 
 # the per-pair success flags compared, with their names in the tables
 FLAGS = {"success_5m_10deg": "succ. rate (5 m, 10°)", "success_2m_5deg": "acc. (2 m, 5°)"}
@@ -41,12 +41,21 @@ def find_row(entries: list[Entry], name: str, folder: Path) -> Entry:
 def aligned(ea: Entry, eb: Entry, column: str) -> tuple[np.ndarray, np.ndarray] | None:
     """The per-pair ``column`` of two rows on their common test pairs (in ``ea``'s order), as
     float arrays; None when either row lacks the column."""
-    pa, pb = ea.scores.per_pair, eb.scores.per_pair
-    if column not in pa or column not in pb:
+    x = aligned_rows([ea, eb], column)
+    return None if x is None else (x[0], x[1])
+
+
+def aligned_rows(rows: list[Entry], column: str) -> np.ndarray | None:
+    """``(len(rows), N)``: the per-pair ``column`` of each row on the ``N`` test pairs all of
+    them have (in the first row's order), as floats; None when a row lacks the column."""
+    frames = [e.scores.per_pair for e in rows]
+    if any(column not in f for f in frames):
         return None
-    common = pd.Index(pa["pair_id"]).intersection(pd.Index(pb["pair_id"]), sort=False)
-    return (pa.set_index("pair_id").loc[common, column].to_numpy(dtype=np.float64),
-            pb.set_index("pair_id").loc[common, column].to_numpy(dtype=np.float64))
+    common = pd.Index(frames[0]["pair_id"])
+    for f in frames[1:]:
+        common = common.intersection(pd.Index(f["pair_id"]), sort=False)
+    return np.stack([f.set_index("pair_id").loc[common, column].to_numpy(dtype=np.float64)
+                     for f in frames])
 
 
 def compare_rows(folder: str | Path, a: str, b: str, n_boot: int = 10000, seed: int = 0

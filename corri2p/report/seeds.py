@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..eval.compare import aligned_rows
 from ..eval.results import Entry
 from ..metrics.seeds import SeedSpread, seed_spread
 from ..safewrite import atomic_text
@@ -85,23 +86,11 @@ def success_spreads(entries: list[Entry]) -> dict[str, SeedSpread]:
             if "success_5m_10deg" in (sp := spreads(g))}
 
 
-def _common(rows: list[Entry], column: str) -> np.ndarray | None:
-    """``(S, N)``: the per-pair ``column`` of each row on the pairs all of them have."""
-    frames = [e.scores.per_pair for e in rows]
-    if any(column not in f for f in frames):
-        return None
-    common = pd.Index(frames[0]["pair_id"])
-    for f in frames[1:]:
-        common = common.intersection(pd.Index(f["pair_id"]), sort=False)
-    return np.stack([f.set_index("pair_id").loc[common, column].to_numpy(dtype=np.float64)
-                     for f in frames])
-
-
 def spreads(group: SeedGroup) -> dict[str, SeedSpread]:
     """Per metric of :data:`SEED_METRICS` the group's :class:`SeedSpread`."""
     out = {}
     for col in SEED_METRICS:
-        x = _common([e for _, e in group.rows], col)
+        x = aligned_rows([e for _, e in group.rows], col)
         if x is not None:
             out[col] = seed_spread(x, group.seeds)
     return out
