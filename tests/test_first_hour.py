@@ -364,3 +364,69 @@ def test_merge_runs_keeps_what_the_kept_rows_used():
     # a's earlier overrides are not this run's (it ran a without them); b's stay
     assert out["net_overrides"] == {"netb": {"epochs": 3}}
     assert out["method_overrides"] == {"b": {"solver": "y"}}
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file() and not p.name.startswith(".corri2p.")}
+
+
+def test_an_interrupted_generation_is_generated_again_not_prepared_in_part(
+        synth_kitti_root, tmp_path, monkeypatch, capsys):
+    """A run killed while it generated the synthetic data leaves a root without its last
+    sequences' poses: the next run says so and generates it again (the same bytes), instead of
+    preparing the frames that were there (a smaller train set and no test set)."""
+    from omegaconf import OmegaConf
+
+    from corri2p.bench.harness import BenchConf, prepare_dataset
+    from corri2p.synth import incomplete
+
+    assert incomplete(synth_kitti_root) is None
+    monkeypatch.setenv("CORRI2P_HOME", str(tmp_path))
+    raw = tmp_path / "data" / "raw" / "synth-kitti"
+    shutil.copytree(synth_kitti_root, raw)
+    whole = _tree(raw)
+    # as the kill leaves it: sequence 09 partly written and without its poses
+    (raw / "poses" / "09.txt").unlink()
+    (raw / "sequences" / "09" / "velodyne" / "000002.bin").unlink()
+    assert incomplete(raw) == f"sequence 09: {raw / 'poses' / '09.txt'} is missing"
+    conf = OmegaConf.structured(BenchConf(dataset="synth-kitti", synth_size="tiny", workers=1))
+    data = prepare_dataset(conf)
+    assert "poses/09.txt is missing (an interrupted generation); generating it again" in \
+        capsys.readouterr().err
+    assert incomplete(raw) is None and _tree(raw) == whole
+    counts = json.loads((data / "manifest.json").read_text())["counts"]
+    assert counts["train"] > 0 and counts["test"] > 0
+    # a poses file cut short (its last line without its newline) is not whole either
+    poses = raw / "poses" / "00.txt"
+    poses.write_bytes(whole["poses/00.txt"][:-1])
+    assert incomplete(raw) == f"sequence 00: {poses} has 2 poses of 3 frames"
+
+
+def test_a_nuscenes_root_without_its_tables_is_not_whole(synth_nuscenes_root, tmp_path):
+    """The nuScenes tables are written last, each whole: one missing marks the root as an
+    interrupted generation."""
+    from corri2p.synth import incomplete
+
+    assert incomplete(synth_nuscenes_root) is None
+    raw = tmp_path / "nus"
+    shutil.copytree(synth_nuscenes_root, raw)
+    (raw / "v1.0-mini" / "sample_data.json").unlink()
+    assert incomplete(raw) == f"{raw / 'v1.0-mini' / 'sample_data.json'} is missing"
+    (raw / "synth.json").write_text("{")
+    assert incomplete(raw).startswith(f"{raw / 'synth.json'}: cannot be read")
+
+
+def test_a_raw_root_without_test_frames_is_refused_in_one_line(tmp_path, monkeypatch):
+    """A whole root holding none of the test split's sequences gives no test set: the harness
+    says so instead of training on it."""
+    from omegaconf import OmegaConf
+
+    from corri2p.bench.harness import BenchConf, prepare_dataset
+    from corri2p.synth import generate_kitti
+
+    monkeypatch.setenv("CORRI2P_HOME", str(tmp_path))
+    raw = generate_kitti(tmp_path / "raw", sequences=["00"], frames=2, size="tiny")
+    conf = OmegaConf.structured(BenchConf(dataset="synth-kitti", raw=str(raw), workers=1))
+    with pytest.raises(Corri2pError, match="its prep made no test pairs"):
+        prepare_dataset(conf)

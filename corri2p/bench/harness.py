@@ -227,9 +227,12 @@ def prepare_dataset(conf: DictConfig) -> Path:
 
         gen = generate_nuscenes if conf.dataset == "synth-nuscenes" else generate_kitti
         with folder_lock(raw, "generating the synthetic data"):
-            if not _raw_present(raw):  # (another run may have made it meanwhile)
+            if not _raw_present(raw, say=False):  # (another run may have made it meanwhile)
                 gen(raw, size=conf.synth_size, seed=conf.seed, workers=conf.workers,
                     overwrite=True)
+                if not _raw_present(raw, say=False):
+                    raise Corri2pError(f"{raw}: the generated data is not whole: "
+                                       f"{_raw_incomplete(raw)}")
     elif not raw.exists():
         raise Corri2pError(f"{raw}: no raw {conf.dataset} data; pass --raw ROOT")
     out = prepared_folder(conf)
@@ -238,6 +241,9 @@ def prepare_dataset(conf: DictConfig) -> Path:
     # (raw data, preset, tasks, format) or its files no longer match, it is prepared again
     prep(raw, out, preset=preset, seed=conf.seed, workers=conf.workers, allow_skips=True,
          retry_skips=True, overwrite=True, dataset_name=conf.dataset)
+    if not (out / "test.h5").is_file():
+        raise Corri2pError(f"{out}: its prep made no test pairs: {raw} holds none of the test "
+                           "split's frames (see the prep manifest's inputs)")
     return out
 
 
@@ -247,9 +253,21 @@ def skipped_frames(data: Path) -> list[dict[str, str]]:
     return json.loads(manifest.read_text()).get("skipped", []) if manifest.is_file() else []
 
 
-def _raw_present(raw: Path) -> bool:
-    return (raw / "synth.json").exists() and ((raw / "sequences").is_dir() or
-                                              any(raw.glob("v1.0-*")))
+def _raw_present(raw: Path, say: bool = True) -> bool:
+    """Whether the harness's synthetic root ``raw`` is there and whole; one an interrupted
+    generation left behind is generated again (saying why), never prepared in part."""
+    if not (raw / "synth.json").exists():
+        return False
+    why = _raw_incomplete(raw)
+    if why is not None and say:
+        log.warning("%s: %s (an interrupted generation); generating it again", raw, why)
+    return why is None
+
+
+def _raw_incomplete(raw: Path) -> str | None:
+    from ..synth import incomplete
+
+    return incomplete(raw)
 
 
 @dataclass

@@ -20,11 +20,12 @@ from tqdm import tqdm
 
 from ..errors import Corri2pError
 from ..logs import get_logger
+from ..safewrite import atomic_text
 from .lidar import hdl32, hdl64
 from .truth import render_object_ids, render_object_ids_nuscenes, update_meta
 
-__all__ = ["generate_kitti", "generate_nuscenes", "kitti_parts", "render_object_ids",
-           "render_object_ids_nuscenes", "SIZES", "MINI_SCENES"]
+__all__ = ["generate_kitti", "generate_nuscenes", "incomplete", "kitti_parts",
+           "render_object_ids", "render_object_ids_nuscenes", "SIZES", "MINI_SCENES"]
 
 log = get_logger(__name__)
 
@@ -108,7 +109,7 @@ def _kitti_parallel(out: Path, counts: dict[str, int], seed: int, az: float,
                 left[s] -= 1
                 if not left[s]:  # its parts' pose lines, in frame order
                     lines = [ln for k in sorted(poses[s]) for ln in poses[s][k]]
-                    (out / "poses" / f"{s}.txt").write_text("".join(lines))
+                    atomic_text(out / "poses" / f"{s}.txt", "".join(lines))
         except BaseException:
             for f in futures:
                 f.cancel()
@@ -263,6 +264,41 @@ def generate_nuscenes(out: str | Path, version: str = "v1.0-mini", scenes: int |
         for k, rows in r.items():
             tables[k].extend(rows)
     (out / version).mkdir(parents=True, exist_ok=True)
-    for name, rows in tables.items():
-        (out / version / f"{name}.json").write_text(json.dumps(rows, indent=0))
+    for name, rows in tables.items():  # last, each whole or absent: :func:`incomplete`
+        atomic_text(out / version / f"{name}.json", json.dumps(rows, indent=0))
     return out
+
+
+def incomplete(root: str | Path) -> str | None:
+    """Why the generated root ``root`` is not whole, or None when it is: a generation that
+    was interrupted (killed, out of space) leaves files behind, and a run that took them for
+    the dataset would prepare a fraction of it. Whole means: ``synth.json`` reads, and per
+    KITTI sequence it names, ``poses/XX.txt`` holds a complete line per frame (it is written,
+    whole, after the sequence's last frame); per nuScenes table, ``<version>/<table>.json``
+    exists (the tables are written, each whole, after every scene)."""
+    root = Path(root)
+    try:
+        meta = json.loads((root / "synth.json").read_text())
+    except (OSError, ValueError) as e:
+        return f"{root / 'synth.json'}: cannot be read ({e})"
+    if not isinstance(meta, dict):
+        return f"{root / 'synth.json'}: not a mapping"
+    if meta.get("format") == "kitti":
+        for seq, spec in sorted((meta.get("sequences") or {}).items()):
+            path = root / "poses" / f"{seq}.txt"
+            try:
+                lines = path.read_text().count("\n")
+            except OSError:
+                return f"sequence {seq}: {path} is missing"
+            frames = int(spec.get("frames", -1)) if isinstance(spec, dict) else -1
+            if lines != frames:
+                return f"sequence {seq}: {path} has {lines} poses of {frames} frames"
+        return None
+    if meta.get("format") == "nuscenes":
+        version = str(meta.get("version", ""))
+        for name in sorted(set(_static_tables()) | set(_DYNAMIC)):
+            path = root / version / f"{name}.json"
+            if not path.is_file():
+                return f"{path} is missing"
+        return None
+    return f"{root / 'synth.json'}: unknown format {meta.get('format')!r}"

@@ -20,6 +20,7 @@ import numpy as np
 
 from .. import exact
 from ..geometry import rng_for, se3_inverse
+from ..safewrite import atomic_text
 from .camera import random_lighting, render
 from .lidar import LidarModel, scan
 from .route import make_trajectory
@@ -203,7 +204,7 @@ def write_sequence(root: Path, seq: str, n_frames: int, seed: int, lidar: LidarM
             progress.update(1)
     if whole:
         (root / "poses").mkdir(parents=True, exist_ok=True)
-        (root / "poses" / f"{seq}.txt").write_text("".join(poses))
+        atomic_text(root / "poses" / f"{seq}.txt", "".join(poses))
     return poses
 
 
