@@ -158,3 +158,28 @@ def test_dataset_in_dataloader_workers(pair_file):
     single = [ds[i]["T_cam_pc"] for i in range(len(ds))]
     np.testing.assert_array_equal(torch.cat([b["T_cam_pc"] for b in batches]).numpy(),
                                   torch.stack(single).numpy())
+
+
+def test_distinct_points_are_the_first_occurrences_np_unique_finds():
+    """The first occurrence of each distinct point, sorted, exactly as
+    ``np.unique(axis=0, return_index=True)`` gives them: tiled clouds, repeats of 0.0 and
+    -0.0 (equal), NaN coordinates (never equal), no repeats at all, 0 and 1 points."""
+    from corri2p.data.pairs import distinct_points
+
+    rng = np.random.default_rng(3)
+    for k in range(120):
+        n = int(rng.integers(0, 2500))
+        base = rng.normal(0.0, 10.0, (max(1, n // 2), 3)).astype(np.float32)
+        pts = (base[rng.integers(0, len(base), n)] if k % 3
+               else rng.normal(0.0, 10.0, (n, 3)).astype(np.float32))
+        if n and k % 5 == 0:
+            pts[rng.integers(0, n, 5)] = 0.0
+            pts[rng.integers(0, n, 5)] = -0.0
+        if n and k % 7 == 0:
+            pts[rng.integers(0, n, 3), 1] = np.nan
+        want = np.sort(np.unique(pts, axis=0, return_index=True)[1]) if n else np.arange(0)
+        got = distinct_points(pts)
+        assert np.array_equal(got, want), k
+    tiled = np.r_[base, base[:7]]
+    assert np.array_equal(distinct_points(tiled), np.arange(len(base)))
+    assert np.array_equal(distinct_points(base[:1]), [0])

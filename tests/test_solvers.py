@@ -222,6 +222,44 @@ def test_the_kernel_log1p():
     assert np.max(np.abs(got[1:] - ref[1:]) / ref[1:]) < 2e-13
 
 
+def test_the_lane_sum_is_the_block_by_block_sum_to_the_bit():
+    """The cost's sum (non-zero norms gathered, their halved logs in lanes, then summed in
+    order) gives the bits of adding ``0.5 * log1p(s)`` block by block, skipping zeros, over
+    values below and above the series' 1e-3, at the frexp boundaries and up to 1e300; a
+    negative, infinite or NaN norm anywhere makes it infinite."""
+    from numba import njit
+
+    from corri2p.solvers.invproj_kernel import _sum_log1p, log1p
+
+    @njit
+    def lanes(buf):
+        return _sum_log1p(buf, np.empty((3, buf.shape[0])))
+
+    @njit
+    def blockwise(buf):
+        cost = 0.0
+        for s in buf:
+            if s > 0.0:
+                cost += 0.5 * log1p(s)
+        return cost
+
+    rng = np.random.default_rng(5)
+    edges = np.r_[1e-3, np.nextafter(1e-3, 0.0), np.nextafter(1e-3, 1.0), 5e-324,
+                  np.sqrt(2.0) - 1.0, 2.0 * np.sqrt(2.0) - 1.0, 1.0, 3.0, 1e300]
+    for k in range(40):
+        n = int(rng.integers(1, 5000))
+        buf = np.where(rng.random(n) < rng.random(), 0.0,
+                       10.0 ** rng.uniform(-16, 8 if k % 2 else 300, n))
+        buf[rng.integers(0, n, min(n, len(edges)))] = edges[:min(n, len(edges))]
+        got, want = lanes(buf), blockwise(buf)
+        assert np.float64(got).view(np.int64) == np.float64(want).view(np.int64), (k, got, want)
+        for bad in (-1.0, np.inf, np.nan):
+            worse = buf.copy()
+            worse[int(rng.integers(0, n))] = bad
+            assert lanes(worse) == np.inf
+    assert lanes(np.zeros(7)) == 0.0 and lanes(np.zeros(0)) == 0.0
+
+
 @pytest.mark.parametrize("mode", ["2d", "3d"])
 def test_the_numba_backend_finds_costs_as_low_as_the_numpy_one(mode):
     """The fused float64 pass (backend numba, the default) and the earlier numpy one (float32

@@ -108,17 +108,52 @@ def _block_norms(R, t0, t1, t2, K, PinT, PoutT, cu, cv, hu, hv, zw, buf):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _sum_log1p(buf):
-    """``1/2 sum log1p(s)`` over the blocks' squared norms (zeros skipped); infinite when one
-    is not finite (only an in-block can be: an out-block counts only while its point projects
-    inside)."""
-    cost = 0.0
+def _half_log1p_lanes(vals, ones, out, m):
+    """``out[i] = 1/2 log1p(vals[i])`` for the first ``m`` values (finite, > 0): the
+    arithmetic of :func:`log1p` exactly, written so that the loops vectorise: ``frexp`` from
+    the bits of ``1 + s`` (``ones``, scratch), selects for its branches."""
+    for i in range(m):
+        ones[i] = 1.0 + vals[i]
+    bits = ones.view(np.int64)
+    for i in range(m):
+        b = bits[i]
+        out[i] = float(((b >> 52) & 0x7FF) - 1022)  # frexp's exponent (1 + s is normal)
+        bits[i] = (b & 0x000FFFFFFFFFFFFF) | 0x3FE0000000000000  # its mantissa, in [0.5, 1)
+    for i in range(m):
+        s, mm, e = vals[i], ones[i], out[i]
+        low = mm < 0.7071067811865476
+        mm = mm * 2.0 if low else mm
+        e = e - 1.0 if low else e
+        f = (mm - 1.0) / (mm + 1.0)
+        f2 = f * f
+        p = 1.0 + f2 * (1.0 / 3.0 + f2 * (1.0 / 5.0 + f2 * (1.0 / 7.0 + f2 * (
+            1.0 / 9.0 + f2 * (1.0 / 11.0 + f2 * (1.0 / 13.0 + f2 * (1.0 / 15.0)))))))
+        big = e * 0.6931471805599453 + 2.0 * f * p
+        small = s * (1.0 - s * (0.5 - s * (1.0 / 3.0 - s * (0.25 - s * 0.2))))
+        out[i] = 0.5 * (small if s < 1e-3 else big)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _sum_log1p(buf, scratch):
+    """``1/2 sum log1p(s)`` over the blocks' squared norms (zeros skipped, in block order);
+    infinite when one is not finite (only an in-block can be: an out-block counts only while
+    its point projects inside). The non-zero norms are gathered first (without a branch),
+    their halved logs computed in lanes (:func:`_half_log1p_lanes`), then summed in order:
+    the same bits as adding ``0.5 * log1p(s)`` block by block. ``scratch`` (3, blocks)."""
+    vals, ones, out = scratch[0], scratch[1], scratch[2]
+    m = 0
+    bad = False
     for n in range(buf.shape[0]):
         s = buf[n]
-        if s > 0.0 and s < np.inf:
-            cost += 0.5 * log1p(s)
-        elif not s == 0.0:
-            return np.inf
+        vals[m] = s
+        m += s > 0.0
+        bad |= not (s >= 0.0 and s < np.inf)
+    if bad:
+        return np.inf
+    _half_log1p_lanes(vals, ones, out, m)
+    cost = 0.0
+    for i in range(m):
+        cost += out[i]
     return cost
 
 
@@ -128,11 +163,12 @@ def _costs(X, mode3d, PinT, PoutT, K, cu, cv, hu, hv, zw, c, bufs):
     blocks' squared norms are left in ``bufs`` (B, blocks) for :func:`_normal`."""
     R, D = np.empty((3, 3)), np.empty((3, 3))
     P = X.shape[1]
+    scratch = np.empty((3, bufs.shape[1]))
     for b in range(X.shape[0]):
         _rotation(X[b], mode3d, R, D)
         _block_norms(R, X[b, P - 3], X[b, P - 2], X[b, P - 1], K, PinT, PoutT, cu, cv, hu, hv,
                      zw, bufs[b])
-        c[b] = _sum_log1p(bufs[b])
+        c[b] = _sum_log1p(bufs[b], scratch)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -140,13 +176,14 @@ def _pass(X, mode3d, Pin, Pout, PinT, PoutT, K, cu, cv, hu, hv, zw, c, H, g):
     """Costs and normal equations (module doc): the blocks' norms first
     (:func:`_block_norms`), then the Jacobians of the non-zero blocks only (:func:`_normal`)."""
     buf = np.empty(Pin.shape[0] + Pout.shape[0])
+    scratch = np.empty((3, buf.shape[0]))
     R, D = np.empty((3, 3)), np.empty((3, 3))
     P = H.shape[1]
     for b in range(X.shape[0]):
         _rotation(X[b], mode3d, R, D)
         _block_norms(R, X[b, P - 3], X[b, P - 2], X[b, P - 1], K, PinT, PoutT, cu, cv, hu, hv,
                      zw, buf)
-        c[b] = _sum_log1p(buf)
+        c[b] = _sum_log1p(buf, scratch)
         _normal(X[b], mode3d, R, D, buf, Pin, Pout, K, cu, cv, hu, hv, zw, H[b], g[b])
 
 
