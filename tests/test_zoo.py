@@ -107,6 +107,15 @@ def test_entry_records_what_it_is(trained):
     assert [e.path for e in read_entries(root)] == [entry.path]
 
 
+def test_other_data_names_the_part_of_the_fingerprint_that_differs():
+    train, test = "a" * 64, "b" * 64
+    why = netzoo._fingerprint_difference(f"{train}:{test}", f"{train}:{'c' * 64}")
+    assert why == f"its test set {'b' * 12}... in the zoo, {'c' * 12}... here"
+    why = netzoo._fingerprint_difference(f"{train}:{test}", f"{'d' * 64}:{'c' * 64}")
+    assert why.startswith(f"its train.h5 {'a' * 12}...") and "; its test set" in why
+    assert "data fingerprint" in netzoo._fingerprint_difference("f" * 64, "e" * 64)
+
+
 def test_entry_applies_only_when_config_data_and_version_match(trained):
     root, entry, identity, code = trained
     found, why = _lookup(root, identity, "f" * 64, code)

@@ -228,6 +228,17 @@ def _first_differences(a: Any, b: Any, prefix: str = "", limit: int = 3) -> list
     return [] if a == b else [f"{prefix[:-1]}: {a!r} in the zoo, {b!r} here"]
 
 
+def _fingerprint_difference(zoo: str, here: str) -> str:
+    """Which part of two :func:`data_fingerprint` values differs (``train.h5``, the test set or
+    both), each shown by the first 12 characters of that part."""
+    parts = [("train.h5", 0), ("test set", 1)]
+    a, b = zoo.split(":", 1), here.split(":", 1)
+    if len(a) != 2 or len(b) != 2:
+        return f"data fingerprint {zoo[:12]}... in the zoo, {here[:12]}... here"
+    return "; ".join(f"its {name} {a[i][:12]}... in the zoo, {b[i][:12]}... here"
+                     for name, i in parts if a[i] != b[i])
+
+
 def verify(entry: ZooEntry, identity: dict, fingerprint: str, version: str) -> list[str]:
     """Why ``entry`` is not a network of this training identity, data and network version, or
     its ``model.pt`` not the recorded one (``[]``: it is; whether the code here reproduces it
@@ -237,8 +248,8 @@ def verify(entry: ZooEntry, identity: dict, fingerprint: str, version: str) -> l
         diffs = _first_differences(meta.get("config"), identity)
         why.append("its config differs (" + "; ".join(diffs) + ")")
     if meta.get("data_fingerprint") != fingerprint:
-        why.append("it was trained on other data (data fingerprint "
-                   f"{str(meta.get('data_fingerprint'))[:12]}..., here {fingerprint[:12]}...)")
+        why.append("it was trained on other data ("
+                   + _fingerprint_difference(str(meta.get("data_fingerprint")), fingerprint) + ")")
     if meta.get("version") != version:
         why.append(f"its network version is {meta.get('version')}, the code's {version} (an "
                    "intended change of what the network computes; rebuild with `make zoo`)")
