@@ -5,6 +5,7 @@
     python benchmark/zoo.py check [--dataset NAME ...] [--probe]
     python benchmark/zoo.py list
     python benchmark/zoo.py migrate
+    python benchmark/zoo.py reprobe [--dataset NAME ...]
 
 `build` (`make zoo`) trains every network of zoo/zoo.yaml's bench presets that the zoo lacks,
 at the zoo's budget, and exports it as an entry; it is resumable (an interrupted run resumes
@@ -12,7 +13,9 @@ from its last epoch, a finished one is only exported, an entry that applies is s
 `check` compares every entry with the code here: its network version, its model.pt against its
 sha256, and its recorded behaviour (probes recomputed where the code changed, or always with
 --probe; docs/ZOO.md), and exits 1 when one is stale. `migrate` records the probes of entries
-of the earlier format (valid by their code's bytes) without retraining. key=value overrides go
+of the earlier format (valid by their code's bytes) without retraining. `reprobe` records again
+the probes of the entries this code trained, on the probes' fixed code paths (for entries
+probed on a machine's own code paths before those were fixed). key=value overrides go
 to the bench presets (e.g. jobs=1, workers=2).
 """
 
@@ -26,7 +29,7 @@ from corri2p.errors import cli_errors
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("command", choices=["build", "check", "list", "migrate"])
+    p.add_argument("command", choices=["build", "check", "list", "migrate", "reprobe"])
     p.add_argument("--dataset", action="append", default=[], help="a dataset of zoo/zoo.yaml")
     p.add_argument("--zoo", default="", help="the zoo folder (default: zoo/)")
     p.add_argument("--jobs", type=int, default=2, help="networks trained at once")
@@ -46,7 +49,7 @@ def parser() -> argparse.ArgumentParser:
 @cli_errors
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    from corri2p.bench.zoo_build import build_zoo, check_zoo, migrate_zoo
+    from corri2p.bench.zoo_build import build_zoo, check_zoo, migrate_zoo, reprobe_zoo
 
     if args.command == "build":
         for line in build_zoo(args.zoo, args.dataset, args.jobs, args.overrides, args.dry_run):
@@ -58,6 +61,9 @@ def main(argv: list[str] | None = None) -> int:
 
         recorded = json.loads(Path(args.probes).read_text()) if args.probes else None
         print("\n".join(migrate_zoo(args.zoo, args.overrides, recorded)))
+        return 0
+    if args.command == "reprobe":
+        print("\n".join(reprobe_zoo(args.zoo, args.dataset)) or "the zoo has no entries")
         return 0
     check = args.command == "check"
     lines, ok = check_zoo(args.zoo, args.dataset, probe=args.probe and check,

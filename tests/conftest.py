@@ -13,10 +13,19 @@ same files (outside the dataset roots, which stay in the exact real layout).
 
 from __future__ import annotations
 
-import pytest
-from runcli import REPO, TINY, doc_files, run_cli
+import os
 
-from corri2p.data import kitti
+# torch's and oneDNN's AVX2 code paths for the whole test session (and the CLIs it starts),
+# set before anything imports torch: the zoo's probes are recorded on them
+# (corri2p.bench.netprobe.PROBE_ISA_ENV), so the tests' own probes, in-process, compare with
+# them on an AVX-512 machine too; tests/test_zoo.py checks the child a plain process starts
+os.environ.update({"ATEN_CPU_CAPABILITY": "avx2", "DNNL_MAX_CPU_ISA": "AVX2",
+                   "MKL_ENABLE_INSTRUCTIONS": "AVX2"})
+
+import pytest  # noqa: E402
+from runcli import REPO, TINY, doc_files, run_cli  # noqa: E402
+
+from corri2p.data import kitti  # noqa: E402
 
 
 @pytest.fixture(scope="session")

@@ -6,12 +6,16 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 import torch
 import yaml
+from omegaconf import OmegaConf
 
 from corri2p.bench import netzoo
 from corri2p.bench.netprobe import compare, probe_network
@@ -186,6 +190,62 @@ def test_a_change_of_behaviour_makes_the_entry_stale(trained, tmp_path, monkeypa
     assert found is None and "does not reproduce it" in why
     probe = "forward probe" if change == "forward" else "training probe: 'loss' moved"
     assert probe in why, why
+
+
+def test_probes_run_on_the_fixed_code_paths(trained, monkeypatch):
+    """The test session runs the probes' code paths (tests/conftest.py), so it probes in this
+    process; a process that does not is given a child that does, with the same result (on an
+    AVX-512 CPU a child on the native paths would differ in the training probe)."""
+    from corri2p.bench import netprobe
+
+    root, entry, identity, code = trained
+    assert netprobe._in_probe_isa()
+    assert set(netprobe.PROBE_ISA_ENV.items()) <= set(os.environ.items())
+    conf = OmegaConf.create(identity)
+    here = probe_network(entry.model, conf, code.family)
+    monkeypatch.setattr(netprobe, "_in_probe_isa", lambda: False)
+    calls = []
+    run = subprocess.run
+
+    def spy(cmd, **kw):
+        calls.append((cmd, kw["env"]))
+        return run(cmd, **kw)
+
+    monkeypatch.setattr(netprobe.subprocess, "run", spy)
+    assert probe_network(entry.model, conf, code.family) == here
+    (cmd, env), = calls
+    assert cmd[1:3] == ["-m", "corri2p.bench.netprobe"]
+    assert all(env[k] == v for k, v in netprobe.PROBE_ISA_ENV.items())
+    with pytest.raises(Corri2pError, match=r"missing\.pt: probing it failed \(exit 1\)"):
+        probe_network(root / "missing.pt", conf, code.family)
+    capability = run([sys.executable, "-c", "import torch; "
+                      "print(torch.backends.cpu.get_cpu_capability())"],
+                     env={**os.environ, **netprobe.PROBE_ISA_ENV}, capture_output=True,
+                     text=True, check=True).stdout.strip()
+    assert capability in ("AVX2", "DEFAULT", "NO AVX")  # the variable still reaches torch
+
+
+def test_reprobe_records_the_probes_of_entries_this_code_trained(trained, tmp_path):
+    from corri2p.bench.zoo_build import reprobe_zoo
+
+    root, entry, identity, code = trained
+    zoo = tmp_path / "zoo"
+    shutil.copytree(root, zoo)
+    (e,) = read_entries(zoo)
+    meta = json.loads((e.path / "entry.json").read_text())
+    true = meta["probes"]
+    assert reprobe_zoo(zoo) == [f"{e.path.relative_to(zoo)}: its probes are the recorded ones"]
+    moved = json.loads(json.dumps(true))
+    moved["training"]["loss"][-1] *= 1.01
+    netzoo.write_entry(e.path, {**meta, "probes": moved})
+    (line,) = reprobe_zoo(zoo, ["unit"])
+    assert "probes recorded again (before: training probe: 'loss' moved" in line
+    assert json.loads((e.path / "entry.json").read_text())["probes"] == true
+    netzoo.write_entry(e.path, {**meta, "probes": moved, "source_digest": "0" * 64})
+    (line,) = reprobe_zoo(zoo)
+    assert "left as it is (trained by other code than this" in line
+    assert json.loads((e.path / "entry.json").read_text())["probes"] == moved
+    assert reprobe_zoo(zoo, ["other"]) == []
 
 
 def test_probes_compare_by_tolerance():

@@ -32,6 +32,7 @@ datasets:
         # Table III's density networks and Fig. 7a's network without attention, at the same
         # budget and schedule (the cpu profile's points: 1024 / 2048 / 4096 / 8192)
         corri2p_n5120@corrected: {epochs: 160, lr_step_epochs: 160, val: {every_epochs: 40}}
+        corri2p_n10240@corrected: {epochs: 160, lr_step_epochs: 160, val: {every_epochs: 40}}
   synth-nuscenes:
     bench: nuscenes
     profiles:

@@ -32,8 +32,12 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import io
+import json
 import logging
 import math
+import os
+import subprocess
+import sys
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -43,14 +47,15 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from ..errors import Corri2pError
 from ..logs import get_logger
 
 if TYPE_CHECKING:
     from ..methods.family import Family
 
 __all__ = ["PROBE_FORMAT", "PROBE_PAIRS", "TRAIN_STEPS", "FORWARD_RTOL", "TRAIN_RTOL",
-           "write_probe_data", "summarise", "forward_probe", "training_probe", "probe_network",
-           "compare"]
+           "PROBE_ISA_ENV", "write_probe_data", "summarise", "forward_probe", "training_probe",
+           "probe_network", "compare"]
 
 log = get_logger(__name__)
 
@@ -63,6 +68,12 @@ PROJECTIONS = 4
 PROBE_SEED = 20261218
 FORWARD_RTOL = 1e-4
 TRAIN_RTOL = 1e-3
+# The code paths the probes run on every CPU: torch's own kernels and oneDNN's (convolutions)
+# at AVX2, MKL's too (Intel CPUs). On an AVX-512 CPU (AMD Zen 5) the training probe's losses
+# moved by up to 0.6 % from an AVX2 machine's after 2 Adam steps (the first step's sign(g) of
+# near-zero gradients), above TRAIN_RTOL; under these the same as the AVX2 machine's digits.
+PROBE_ISA_ENV = {"ATEN_CPU_CAPABILITY": "avx2", "DNNL_MAX_CPU_ISA": "AVX2",
+                 "MKL_ENABLE_INSTRUCTIONS": "AVX2"}
 # the stored probe images are this much larger than the network's crop, so that the training
 # probe's random crop moves
 _MARGIN = (8, 16)
@@ -195,10 +206,58 @@ def training_probe(tconf: DictConfig, family: Family, data: Path) -> dict[str, l
     return out
 
 
+def _in_probe_isa() -> bool:
+    """Whether this process runs the probe's code paths (:data:`PROBE_ISA_ENV` set before
+    torch chose its kernels)."""
+    return (all(os.environ.get(k) == v for k, v in PROBE_ISA_ENV.items())
+            and torch.backends.cpu.get_cpu_capability() in ("AVX2", "DEFAULT", "NO AVX"))
+
+
+def _family_source(family: Family) -> tuple[str, str] | None:
+    """``(name, module file)`` that :func:`corri2p.methods.load_family` loads ``family`` from
+    (file ``""`` for a built-in family), or None when no imported module defines it."""
+    for mod in list(sys.modules.values()):
+        try:
+            defines = mod is not None and mod.__dict__.get("FAMILY") is family
+        except AttributeError:
+            continue
+        if defines:
+            builtin = mod.__name__ == f"corri2p.methods.{family.name}"
+            return family.name, "" if builtin else str(getattr(mod, "__file__", ""))
+    return None
+
+
 def probe_network(model_path: Path, tconf: DictConfig, family: Family) -> dict[str, Any]:
     """Both probes of the trained network ``model_path`` (a ``model.pt``) trained with
-    ``tconf``: ``{"format", "forward", "training", "torch"}``, on the CPU with one thread
-    (a paper-profile network is probed at its full size: a minute or so)."""
+    ``tconf``: ``{"format", "forward", "training", "torch"}``, on the CPU with one thread and
+    torch's and oneDNN's AVX2 code paths (:data:`PROBE_ISA_ENV`; a child process unless this
+    one runs them), so that an AVX-512 machine records and checks what an AVX2 one does (a
+    paper-profile network is probed at its full size: a minute or so)."""
+    if _in_probe_isa():
+        return _probe_here(Path(model_path), tconf, family)
+    source = _family_source(family)
+    if source is None:
+        log.warning("family %s: no imported module defines it; probing it on this CPU's own "
+                    "code paths (its probes may not reproduce on another CPU class)",
+                    family.name)
+        return _probe_here(Path(model_path), tconf, family)
+    with tempfile.TemporaryDirectory(prefix="corri2p-probe-") as tmp:
+        job, out = Path(tmp) / "job.json", Path(tmp) / "probes.json"
+        job.write_text(json.dumps({"model": str(Path(model_path).resolve()),
+                                   "tconf": OmegaConf.to_container(tconf, resolve=True),
+                                   "family": list(source), "out": str(out)}))
+        env = {**os.environ, **PROBE_ISA_ENV, "OMP_NUM_THREADS": "1"}
+        done = subprocess.run([sys.executable, "-m", "corri2p.bench.netprobe", str(job)],
+                              env=env, capture_output=True, text=True)
+        if done.returncode != 0 or not out.is_file():
+            tail = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
+            raise Corri2pError(f"{model_path}: probing it failed (exit {done.returncode}): "
+                               f"{tail}")
+        return json.loads(out.read_text())
+
+
+def _probe_here(model_path: Path, tconf: DictConfig, family: Family) -> dict[str, Any]:
+    """:func:`probe_network` in this process, on its own code paths."""
     from ..methods.predict import load_network
 
     threads, rng = torch.get_num_threads(), torch.get_rng_state()
@@ -256,3 +315,20 @@ def compare(then: Mapping[str, Any], now: Mapping[str, Any]) -> list[str]:
                     what = f"{probe} probe: {key!r} moved by {d:.2g} (tolerance {rtol:g})"
                     why.append((d, what))
     return [w for _, w in sorted(why, key=lambda t: -t[0])]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The probe child: ``python -m corri2p.bench.netprobe JOB.json`` (written by
+    :func:`probe_network`) probes one network and writes its probes to the job's ``out``."""
+    from ..methods import load_family
+
+    job = json.loads(Path((argv or sys.argv[1:])[0]).read_text())
+    probes = _probe_here(Path(job["model"]), OmegaConf.create(job["tconf"]),
+                         load_family(*job["family"]))
+    out = Path(job["out"])
+    out.write_text(json.dumps(probes))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -372,7 +372,8 @@ def export_entry(root: Path, run_dir: Path, *, dataset: str, profile: str, netwo
         "sha256": sha256_file(tmp / "model.pt"),
         "size_bytes": (tmp / "model.pt").stat().st_size,
         "trained_on": {"cpu": _cpu_name(), "machine": platform.machine(),
-                       "torch": torch.__version__},
+                       "torch": torch.__version__,  # and its kernels' level (AVX2, AVX512)
+                       "torch_cpu_capability": torch.backends.cpu.get_cpu_capability()},
         "exported": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
     write_entry(tmp, meta)

@@ -279,6 +279,47 @@ def _check_zoo(root: Path | str = "", datasets: Sequence[str] = (), probe: bool 
     return lines, ok
 
 
+def reprobe_zoo(root: Path | str = "", datasets: Sequence[str] = ()) -> list[str]:
+    """:func:`_reprobe_zoo` (below), holding the zoo's lock (it writes)."""
+    with folder_lock(zoo_root(root), "recording probes again"):
+        return _reprobe_zoo(root, datasets)
+
+
+def _reprobe_zoo(root: Path | str = "", datasets: Sequence[str] = ()) -> list[str]:
+    """Record again the probes of each entry that the code here trained (its recorded source
+    digest is this code's), on the probes' code paths
+    (:data:`corri2p.bench.netprobe.PROBE_ISA_ENV`): for an entry probed on its machine's own
+    code paths before they were fixed (an AVX-512 machine's training probe is not an AVX2
+    machine's). An entry of other code is left as it is, and said so: its probes are the
+    only record of what that code computed. One line per entry."""
+    from .netprobe import compare, probe_network
+
+    root = zoo_root(root)
+    lines, codes = [], {}
+    for e in read_entries(root):
+        if datasets and e.meta.get("dataset") not in datasets:
+            continue
+        code = _builtin_code(e, codes)
+        name = e.path.relative_to(root)
+        why = verify(e, e.meta["config"], e.meta["data_fingerprint"], code.version)
+        if why:
+            lines.append(f"{name}: left as it is ({'; '.join(why)})")
+            continue
+        if e.meta.get("source_digest") != code.digest:
+            lines.append(f"{name}: left as it is (trained by other code than this: `check` "
+                         "compares its probes)")
+            continue
+        probes = probe_network(e.model, OmegaConf.create(e.meta["config"]), code.family)
+        moved = compare(e.meta.get("probes") or {}, probes)
+        if not moved and probes == e.meta.get("probes"):
+            lines.append(f"{name}: its probes are the recorded ones")
+            continue
+        write_entry(e.path, {**e.meta, "probes": probes})
+        lines.append(f"{name}: probes recorded again"
+                     + (f" (before: {moved[0]})" if moved else " (within tolerance before)"))
+    return lines
+
+
 def migrate_zoo(root: Path | str = "", overrides: Sequence[str] = (),
                 recorded: dict[str, Any] | None = None) -> list[str]:
     """:func:`_migrate_zoo` (below), holding the zoo's lock."""
