@@ -33,6 +33,7 @@ datasets:
         # budget and schedule (the cpu profile's points: 1024 / 2048 / 4096 / 8192)
         corri2p_n5120@corrected: {epochs: 160, lr_step_epochs: 160, val: {every_epochs: 40}}
         corri2p_n10240@corrected: {epochs: 160, lr_step_epochs: 160, val: {every_epochs: 40}}
+        corri2p_noattn@corrected: {epochs: 160, lr_step_epochs: 160, val: {every_epochs: 40}}
   synth-nuscenes:
     bench: nuscenes
     profiles:
