@@ -310,7 +310,8 @@ def test_spec_layers_and_bad_spec(tmp_path):
         assert zoo_layer(spec, "synth-kitti", "cpu", net, protocol)["epochs"] * 25 >= 4000
         if net != "corri2p_desc":  # synthetic nuScenes' Table I networks, too
             assert zoo_layer(spec, "synth-nuscenes", "cpu", net, protocol)["epochs"] * 25 >= 4000
-    for net in ("corri2p_n5120", "corri2p_n10240", "corri2p_noattn"):  # Table III, Fig. 7a
+    for net in ("corri2p_n5120", "corri2p_n10240", "corri2p_n20480", "corri2p_n40960",
+                "corri2p_noattn"):  # Table III, Fig. 7a
         assert zoo_layer(spec, "synth-kitti", "cpu", net, "corrected")["epochs"] * 25 >= 4000
     assert zoo_layer(spec, "synth-kitti", "cpu", "no_such_network", "corrected") == {}
     (tmp_path / "zoo.yaml").write_text("datasets: [1, 2]\n")

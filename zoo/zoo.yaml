@@ -30,10 +30,13 @@ datasets:
         deepi2p_seed1@corrected: {epochs: 160, lr_step_epochs: 128, val: {every_epochs: 40}}
         deepi2p_seed2@corrected: {epochs: 160, lr_step_epochs: 128, val: {every_epochs: 40}}
         # Table III's density networks and Fig. 7a's network without attention, at the same
-        # budget and schedule (the cpu profile's points: 1024 / 2048 / 4096 / 8192)
+        # budget and schedule (the cpu profile's points: 1024 / 2048 / 4096 / 8192; 4096 is
+        # CorrI2P's default: corri2p_n20480's entry holds corri2p's network, docs/ZOO.md)
         corri2p_n5120@corrected: {epochs: 160, lr_step_epochs: 160, val: {every_epochs: 40}}
         corri2p_n10240@corrected: {epochs: 160, lr_step_epochs: 160, val: {every_epochs: 40}}
         corri2p_noattn@corrected: {epochs: 160, lr_step_epochs: 160, val: {every_epochs: 40}}
+        corri2p_n20480@corrected: {epochs: 160, lr_step_epochs: 160, val: {every_epochs: 40}}
+        corri2p_n40960@corrected: {epochs: 160, lr_step_epochs: 160, val: {every_epochs: 40}}
   synth-nuscenes:
     bench: nuscenes
     profiles:
