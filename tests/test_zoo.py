@@ -204,6 +204,8 @@ def test_probes_run_on_the_fixed_code_paths(trained, monkeypatch):
     conf = OmegaConf.create(identity)
     here = probe_network(entry.model, conf, code.family)
     monkeypatch.setattr(netprobe, "_in_probe_isa", lambda: False)
+    for key in netprobe.PROBE_ISA_ENV:  # the child must get them from probe_network itself
+        monkeypatch.delenv(key)
     calls = []
     run = subprocess.run
 
@@ -218,6 +220,9 @@ def test_probes_run_on_the_fixed_code_paths(trained, monkeypatch):
     assert all(env[k] == v for k, v in netprobe.PROBE_ISA_ENV.items())
     with pytest.raises(Corri2pError, match=r"missing\.pt: probing it failed \(exit 1\)"):
         probe_network(root / "missing.pt", conf, code.family)
+    # a family that load_family did not import (here: a copy) is probed in this process
+    assert netprobe._family_source(dataclasses.replace(code.family)) is None
+    assert netprobe._family_source(code.family) == ("corri2p", "")
     capability = run([sys.executable, "-c", "import torch; "
                       "print(torch.backends.cpu.get_cpu_capability())"],
                      env={**os.environ, **netprobe.PROBE_ISA_ENV}, capture_output=True,

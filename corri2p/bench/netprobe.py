@@ -22,7 +22,8 @@ images and clouds made with arithmetic only, so every CPU makes the same bytes):
 ``|now - then| <= rtol (|then| + s)`` (``s``: the output's root mean square for the forward
 probe, 1e-3 of the largest value for the training one; a non-finite value agrees only with
 the same), with :data:`FORWARD_RTOL` and :data:`TRAIN_RTOL`, well above the float rounding
-of one CPU class against another and far below any change of what a network computes. A
+of one set of code paths and far below any change of what a network computes (not above the
+training probe's spread across code paths, hence :data:`PROBE_ISA_ENV`). A
 change that is meant to move the outputs bumps the family's ``version`` (or
 :data:`corri2p.bench.netzoo.CORE_VERSION`), which is part of the network's key.
 """
@@ -73,7 +74,8 @@ TRAIN_RTOL = 1e-3
 # moved by up to 0.6 % from an AVX2 machine's after 2 Adam steps (the first step's sign(g) of
 # near-zero gradients), above TRAIN_RTOL; under these the same as the AVX2 machine's digits.
 PROBE_ISA_ENV = {"ATEN_CPU_CAPABILITY": "avx2", "DNNL_MAX_CPU_ISA": "AVX2",
-                 "MKL_ENABLE_INSTRUCTIONS": "AVX2"}
+                 "ONEDNN_MAX_CPU_ISA": "AVX2", "MKL_ENABLE_INSTRUCTIONS": "AVX2"}
+PROBE_TIMEOUT_S = 3600  # a paper-profile network takes about a minute
 # the stored probe images are this much larger than the network's crop, so that the training
 # probe's random crop moves
 _MARGIN = (8, 16)
@@ -215,15 +217,17 @@ def _in_probe_isa() -> bool:
 
 def _family_source(family: Family) -> tuple[str, str] | None:
     """``(name, module file)`` that :func:`corri2p.methods.load_family` loads ``family`` from
-    (file ``""`` for a built-in family), or None when no imported module defines it."""
-    for mod in list(sys.modules.values()):
-        try:
-            defines = mod is not None and mod.__dict__.get("FAMILY") is family
-        except AttributeError:
+    (file ``""`` for a built-in family), or None when it is not a module's ``FAMILY`` as
+    :func:`~corri2p.methods.load_family` imported it (built in or a contributor's file)."""
+    builtin = f"corri2p.methods.{family.name}"
+    for name, mod in list(sys.modules.items()):
+        ours = name == builtin or name.startswith(f"corri2p_family_{family.name}_")
+        if not ours or getattr(mod, "FAMILY", None) is not family:
             continue
-        if defines:
-            builtin = mod.__name__ == f"corri2p.methods.{family.name}"
-            return family.name, "" if builtin else str(getattr(mod, "__file__", ""))
+        if name == builtin:
+            return family.name, ""
+        if getattr(mod, "__file__", None):
+            return family.name, str(mod.__file__)
     return None
 
 
@@ -243,14 +247,27 @@ def probe_network(model_path: Path, tconf: DictConfig, family: Family) -> dict[s
         return _probe_here(Path(model_path), tconf, family)
     with tempfile.TemporaryDirectory(prefix="corri2p-probe-") as tmp:
         job, out = Path(tmp) / "job.json", Path(tmp) / "probes.json"
-        job.write_text(json.dumps({"model": str(Path(model_path).resolve()),
-                                   "tconf": OmegaConf.to_container(tconf, resolve=True),
-                                   "family": list(source), "out": str(out)}))
-        env = {**os.environ, **PROBE_ISA_ENV, "OMP_NUM_THREADS": "1"}
-        done = subprocess.run([sys.executable, "-m", "corri2p.bench.netprobe", str(job)],
-                              env=env, capture_output=True, text=True)
+        try:
+            job.write_text(json.dumps({
+                "model": str(Path(model_path).resolve()),
+                "tconf": OmegaConf.to_container(tconf, resolve=True, enum_to_str=True),
+                "family": list(source), "out": str(out)}))
+        except (TypeError, ValueError) as e:
+            raise Corri2pError(f"{model_path}: its training config cannot be handed to the "
+                               f"probe's process ({e})") from None
+        # the child imports this very package, wherever the caller's path puts it first
+        package_root = str(Path(__file__).resolve().parents[2])
+        path = os.pathsep.join(p for p in (package_root, os.environ.get("PYTHONPATH", "")) if p)
+        env = {**os.environ, **PROBE_ISA_ENV, "OMP_NUM_THREADS": "1", "PYTHONPATH": path}
+        try:
+            done = subprocess.run([sys.executable, "-m", "corri2p.bench.netprobe", str(job)],
+                                  env=env, capture_output=True, text=True,
+                                  timeout=PROBE_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            raise Corri2pError(f"{model_path}: probing it took over {PROBE_TIMEOUT_S} s; "
+                               "stopped") from None
         if done.returncode != 0 or not out.is_file():
-            tail = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
+            tail = " | ".join(done.stderr.strip().splitlines()[-3:]) or "(no output)"
             raise Corri2pError(f"{model_path}: probing it failed (exit {done.returncode}): "
                                f"{tail}")
         return json.loads(out.read_text())
