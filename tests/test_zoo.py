@@ -291,6 +291,30 @@ def test_damaged_entry_is_refused(trained, tmp_path, capsys):
         read_entries(copy)
 
 
+def test_an_entry_in_the_wrong_folder_is_refused(trained, tmp_path, capsys):
+    """An entry copied into another entry's folder, or under another network's name, is not
+    found by its name: the run warns and goes on without it, `check` fails naming it."""
+    root, entry, identity, code = trained
+    copy = tmp_path / "zoo"
+    shutil.copytree(root, copy)
+    home = copy / entry.path.relative_to(root)
+    nested = home / entry.path.name
+    shutil.copytree(home, nested)  # `cp -r` onto an existing folder
+    with pytest.raises(Corri2pError, match=r"must lie in unit/cpu/corri2p-<key>/ of the zoo, "
+                       rf"not in unit/cpu/{entry.path.name}/{entry.path.name}/"):
+        read_entries(copy)
+    found, _ = _lookup(copy, identity, "f" * 64, code)
+    assert found is not None and found.path == home  # the entry in its place still applies
+    assert "moved or copied into the wrong folder" in capsys.readouterr().err
+    shutil.rmtree(nested)
+    renamed = home.with_name("other_net-" + home.name.rsplit("-", 1)[1])
+    home.rename(renamed)
+    with pytest.raises(Corri2pError, match="must lie in unit/cpu/corri2p-<key>/"):
+        read_entries(copy)
+    found, why = _lookup(copy, identity, "f" * 64, code)
+    assert found is None and "has no corri2p@corrected" in why
+
+
 def test_source_digest_follows_the_network_code(tmp_path):
     """The source digest covers the network's code (here: a copy of the package), not the
     pipelines'."""

@@ -208,6 +208,7 @@ def read_entries(root: Path, dataset: str = "", profile: str = "", strict: bool 
                         if found == 1 and ENTRY_FORMAT in formats else "")
                 raise Corri2pError(f"{f}: a zoo entry of format {found}, not "
                                    f"{' or '.join(map(str, formats))}{hint}")
+            _check_place(root, f, meta)
         except Corri2pError as e:
             if strict:
                 raise
@@ -215,6 +216,19 @@ def read_entries(root: Path, dataset: str = "", profile: str = "", strict: bool 
             continue
         out.append(ZooEntry(f.parent, meta))
     return out
+
+
+def _check_place(root: Path, f: Path, meta: dict[str, Any]) -> None:
+    """Raise unless the entry ``f`` (an ``entry.json``) lies where its ``meta`` puts it:
+    ``<root>/<dataset>/<profile>/<network>-<key>/`` (an entry copied into another entry's
+    folder, or under another network's name, would otherwise be found by its name)."""
+    rel = f.parent.relative_to(root).parts
+    want = [str(meta.get("dataset")), str(meta.get("profile")), f"{meta.get('network')}-"]
+    if len(rel) != 3 or list(rel[:2]) != want[:2] or not rel[2].startswith(want[2]):
+        raise Corri2pError(
+            f"{f}: an entry of {meta.get('network')} for {meta.get('dataset')} / "
+            f"{meta.get('profile')} must lie in {'/'.join(want[:2])}/{want[2]}<key>/ of the zoo, "
+            f"not in {'/'.join(rel)}/ (moved or copied into the wrong folder?)")
 
 
 def _first_differences(a: Any, b: Any, prefix: str = "", limit: int = 3) -> list[str]:
