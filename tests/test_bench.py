@@ -261,6 +261,62 @@ def test_damaged_caches_are_made_again(first_run, tiny_data, capsys):
     assert (model.parent / "model.pt.sha256").is_file()
 
 
+def test_predictions_are_made_again_for_another_model_of_the_same_key(first_run, tiny_data,
+                                                                     capsys):
+    """The predictions' folder names each network by its key (training identity, data,
+    version), which two trainings of one identity share (a zoo entry replaced by one trained
+    on another machine): predictions made with another model.pt are made again, those of the
+    others are kept; a file from before the records is adopted only if newer than its models."""
+    import os
+
+    from corri2p.filehash import record_checksum, sha256_file
+    from corri2p.train.checkpoint import atomic_save, load_checkpoint
+
+    tmp, lb = first_run
+    root = tmp / "outputs" / "synth-kitti" / "cpu"
+    run_benchmark(_conf(tiny_data, tmp))  # (all cached) the folders of this very config
+    results = json.loads((lb / "results.json").read_text())
+    model = root / "networks" / results["corri2p"]["info"]["networks"]["network"] / "model.pt"
+    pred = Path(results["corri2p"]["predictions"])
+    record = pred.with_name("networks.json")
+    assert json.loads(record.read_text()) == {"network": sha256_file(model)}
+    assert json.loads(Path(results["grid_cls_epnp"]["predictions"]).with_name(
+        "networks.json").read_text()) == {"network": sha256_file(root / "networks" / results[
+            "grid_cls_epnp"]["info"]["networks"]["network"] / "model.pt")}
+    original, first = model.read_bytes(), pred.read_bytes()
+    ckpt = load_checkpoint(model)
+    name = next(k for k, v in ckpt["model"].items() if v.is_floating_point())
+    ckpt["model"][name] = ckpt["model"][name] + 0.5  # another training of the same identity
+    atomic_save(ckpt, model)
+    record_checksum(model)
+    before = _mtimes(root)
+    capsys.readouterr()
+    run_benchmark(_conf(tiny_data, tmp))
+    err = capsys.readouterr().err
+    assert "predicted with other networks: network (" in err and "predicting again" in err
+    after = _mtimes(root)
+    assert {k for k in after if after[k] != before[k]} == {str(pred.relative_to(root))}
+    assert json.loads(record.read_text()) == {"network": sha256_file(model)}
+    assert pred.read_bytes() != first
+    # the original model back, and the predictions' record gone (a file from before records)
+    model.write_bytes(original)
+    record_checksum(model)
+    run_benchmark(_conf(tiny_data, tmp))  # predicted again with it: the record says another
+    record.unlink()
+    mid = _mtimes(root)
+    run_benchmark(_conf(tiny_data, tmp))  # newer than its model: adopted, and recorded
+    assert _mtimes(root) == mid and json.loads(record.read_text()) == {
+        "network": sha256_file(model)}
+    record.unlink()
+    stamp = pred.stat().st_mtime_ns + 10**9
+    os.utime(model, ns=(stamp, stamp))  # a model written after the predictions
+    capsys.readouterr()
+    run_benchmark(_conf(tiny_data, tmp))
+    assert "has no record of its networks and a network's model.pt is newer" in (
+        capsys.readouterr().err)
+    assert _mtimes(root)[str(pred.relative_to(root))] != mid[str(pred.relative_to(root))]
+
+
 def test_zoo_entry_is_used_on_fresh_data_and_refused_when_stale(first_run, tmp_path, capsys,
                                                                  monkeypatch):
     """A network exported into a zoo is used instead of training (no network folder, the row

@@ -3,14 +3,20 @@
 scores (pass two).
 
 A cached ``predictions.h5`` is reused only when it matches the ``.sha256`` record written
-beside it; a run of the first ``max_test_pairs`` pairs reuses a full run's file when one is
-made (its first pairs are the same predictions).
+beside it and was predicted with the very networks the run uses now: ``networks.json`` beside
+it records the sha256 of each network's ``model.pt`` (the folder's key names each network by
+its training identity, which two trainings of one identity share, e.g. a zoo entry replaced by
+a network trained on another machine). A run of the first ``max_test_pairs`` pairs reuses a
+full run's file when one is made (its first pairs are the same predictions).
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
+import json
 import math
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,8 +44,8 @@ if TYPE_CHECKING:
     from ..eval.results import Entry
     from ..methods.config import Method
 
-__all__ = ["MethodRun", "PredictSpec", "PredictJob", "method_run", "predict_missing",
-           "prediction_jobs", "ordered_jobs",
+__all__ = ["MethodRun", "PredictSpec", "PredictJob", "NETWORKS_RECORD", "method_run",
+           "model_digests", "cpu_threads", "predict_missing", "prediction_jobs", "ordered_jobs",
            "predict_job", "score_run"]
 
 log = get_logger(__name__)
@@ -65,13 +71,19 @@ class MethodRun:
 @dataclass(frozen=True)
 class PredictSpec:
     """What a prediction process needs of one method: its config file and protocol, its
-    options, its network run folders by role and the predictions file to write."""
+    options, its network run folders by role, the predictions file to write and the sha256
+    of each network's ``model.pt`` (recorded beside the file once it is written)."""
 
     config: str
     protocol: str
     options: dict[str, Any]
     runs: dict[str, str]
     out: str
+    models: dict[str, str]
+
+
+# beside a method's predictions.h5: the sha256 of each network's model.pt it was predicted with
+NETWORKS_RECORD = "networks.json"
 
 
 @dataclass(frozen=True)
@@ -120,9 +132,12 @@ def method_run(m: Method, options: dict[str, Any], networks: dict[str, NetworkRu
     if conf.max_test_pairs and not fresh:
         # the predictions of every pair hold those of the first n: reuse them if made
         full = out_root / "methods" / f"{m.name}-{conf_hash({**what, 'max_pairs': 0})}"
-        if checksum_matches(full / "predictions.h5"):
+        if checksum_matches(full / "predictions.h5") and _predicted_with(
+                full / "predictions.h5", networks, say=False):
             run.folder, run.reused_full = full, True
-    run.predict = fresh or not _reusable_predictions(run.predictions)
+            return run
+    run.predict = fresh or not (_reusable_predictions(run.predictions)
+                                and _predicted_with(run.predictions, networks))
     return run
 
 
@@ -133,6 +148,64 @@ def _reusable_predictions(path: Path) -> bool:
         return True
     log.info("%s: has no checksum record or does not match it; predicting again", path)
     return False
+
+
+def model_digests(networks: dict[str, NetworkRun]) -> dict[str, str]:
+    """The sha256 of each network's ``model.pt``, by role."""
+    out = {}
+    for role, n in networks.items():
+        model = n.folder / "model.pt"
+        st = model.stat()
+        out[role] = _sha256_of(str(model.resolve()), st.st_mtime_ns, st.st_size)
+    return out
+
+
+@functools.lru_cache(maxsize=256)
+def _sha256_of(path: str, mtime_ns: int, size: int) -> str:
+    """:func:`sha256_file`, once per file version in a process (a robustness run asks for
+    each network once per derived set)."""
+    return sha256_file(path)
+
+
+def _predicted_with(predictions: Path, networks: dict[str, NetworkRun], say: bool = True
+                    ) -> bool:
+    """Whether ``predictions`` were predicted with ``networks``' very models: by the record
+    beside them (:data:`NETWORKS_RECORD`). A file from before the records is adopted (and
+    recorded) when it was written after every model it uses; otherwise, or when a model's
+    sha256 is not the recorded one, it is predicted again, and the log says why (``say``)."""
+    now = model_digests(networks)
+    record = predictions.with_name(NETWORKS_RECORD)
+    try:
+        then = json.loads(record.read_text())
+    except FileNotFoundError:
+        written = predictions.stat().st_mtime_ns
+        if all((n.folder / "model.pt").stat().st_mtime_ns <= written for n in networks.values()):
+            _write_record(record, now)
+            return True
+        if say:
+            log.info("%s: has no record of its networks and a network's model.pt is newer; "
+                     "predicting again", predictions)
+        return False
+    except (OSError, ValueError):
+        then = None
+    if then == now:
+        return True
+    if not say:
+        return False
+    if not isinstance(then, dict):
+        log.info("%s: cannot be read; predicting again", record)
+        return False
+    moved = [f"{r} ({networks[r].folder.name}: model.pt {str(then.get(r))[:12]}... then, "
+             f"{now[r][:12]}... now)" for r in now if then.get(r) != now[r]]
+    log.info("%s: predicted with other networks: %s; predicting again", predictions,
+             "; ".join(moved) or "other roles")
+    return False
+
+
+def _write_record(record: Path, models: dict[str, str]) -> None:
+    tmp = record.with_name(f".{record.name}.tmp{os.getpid()}")
+    tmp.write_text(json.dumps(models, sort_keys=True) + "\n")
+    os.replace(tmp, record)
 
 
 def _spec(run: MethodRun, data: Path, test_fingerprint: str) -> PredictSpec:
@@ -147,7 +220,7 @@ def _spec(run: MethodRun, data: Path, test_fingerprint: str) -> PredictSpec:
               run.folder / "conf.yaml")
     return PredictSpec(str(m.path), m.protocol, run.options,
                        {r: str(n.folder) for r, n in run.networks.items()},
-                       str(run.predictions))
+                       str(run.predictions), model_digests(run.networks))
 
 
 def predict_missing(runs: list[MethodRun], conf: DictConfig, data: Path, test_file: Path,
@@ -188,17 +261,32 @@ def ordered_jobs(jobs: list[tuple[float, Job[PredictJob]]], n_jobs: int
     return ordered
 
 
+def cpu_threads(n: int) -> None:
+    """Compute with ``n`` threads in each pool of this process: torch's, OpenCV's and the BLAS
+    under numpy. OpenBLAS starts a thread per core of its own, so two prediction processes on
+    2 cores ran 4 BLAS threads, which cost a job 70 % more CPU time (16.3 s against 9.7 s for
+    DeepI2P's three rows on 40 pairs) for the same bits (docs/ROBUSTNESS.md)."""
+    import cv2
+    from threadpoolctl import threadpool_limits
+
+    torch.set_num_threads(n)
+    cv2.setNumThreads(n)
+    threadpool_limits(n, user_api="blas")  # for the process (not a context)
+
+
 def predict_job(job: PredictJob) -> int:
     """Predict a job of :func:`share_groups` (its methods at once); returns how many."""
     from ..methods import load_method
     from ..methods.predict import PredictTask, predict_group
 
     if job.device == "cpu" and job.threads:
-        torch.set_num_threads(job.threads)
+        cpu_threads(job.threads)
     # the parent loaded and checked the methods; this process only predicts with them
     tasks = [PredictTask(load_method(s.config, check_training=False).under(s.protocol),
                          s.runs, s.out, s.options) for s in job.methods]
     predict_group(tasks, job.test_file, device=job.device, max_pairs=job.max_pairs)
+    for s in job.methods:  # written: record the networks they were predicted with
+        _write_record(Path(s.out).with_name(NETWORKS_RECORD), s.models)
     return len(tasks)
 
 
