@@ -58,3 +58,27 @@ def test_a_job_larger_than_a_process_share_is_split_balanced():
     # methods recorded at 0 s: the 6 s job is split (3 parts asked), and no part is empty
     assert share_groups({"a": ("n",), "b": ("n",), "c": ("n",)}, {"a": 6.0, "b": 0.0, "c": 0.0},
                         jobs=3) == [["a"], ["b", "c"]]
+
+
+def test_a_prediction_process_computes_with_its_threads_in_every_pool():
+    """`cpu_threads` shrinks torch's, OpenCV's and numpy's BLAS pools (OpenBLAS would run a
+    thread per core in each of the harness's processes): grown to 3 first, then 1 each."""
+    import os
+    import subprocess
+    import sys
+
+    code = "\n".join([
+        "import cv2, torch",
+        "from threadpoolctl import threadpool_info, threadpool_limits",
+        "from corri2p.bench.methodruns import cpu_threads",
+        "def pools():",
+        "    blas = max(p['num_threads'] for p in threadpool_info() if p['user_api'] == 'blas')",
+        "    return [torch.get_num_threads(), cv2.getNumThreads(), blas]",
+        "torch.set_num_threads(3); cv2.setNumThreads(3); threadpool_limits(3, user_api='blas')",
+        "before = pools()",
+        "cpu_threads(1)",
+        "print(before, pools())"])
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "[3, 3, 3] [1, 1, 1]"  # (the most threads of any BLAS library loaded)
