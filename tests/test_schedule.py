@@ -62,7 +62,8 @@ def test_a_job_larger_than_a_process_share_is_split_balanced():
 
 def test_a_prediction_process_computes_with_its_threads_in_every_pool():
     """`cpu_threads` shrinks torch's, OpenCV's and numpy's BLAS pools (OpenBLAS would run a
-    thread per core in each of the harness's processes): grown to 3 first, then 1 each."""
+    thread per core in each of the harness's processes): grown to 3 first, then 1 each while
+    it holds, and 3 again after (a job run in the harness's own process leaves no limit)."""
     import os
     import subprocess
     import sys
@@ -76,9 +77,11 @@ def test_a_prediction_process_computes_with_its_threads_in_every_pool():
         "    return [torch.get_num_threads(), cv2.getNumThreads(), blas]",
         "torch.set_num_threads(3); cv2.setNumThreads(3); threadpool_limits(3, user_api='blas')",
         "before = pools()",
-        "cpu_threads(1)",
-        "print(before, pools())"])
+        "with cpu_threads(1):",
+        "    inside = pools()",
+        "print(before, inside, pools())"])
     env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          check=True).stdout.strip()
-    assert out == "[3, 3, 3] [1, 1, 1]"  # (the most threads of any BLAS library loaded)
+    # (the most threads of any BLAS library loaded); restored after
+    assert out == "[3, 3, 3] [1, 1, 1] [3, 3, 3]"

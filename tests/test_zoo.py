@@ -300,19 +300,22 @@ def test_an_entry_in_the_wrong_folder_is_refused(trained, tmp_path, capsys):
     home = copy / entry.path.relative_to(root)
     nested = home / entry.path.name
     shutil.copytree(home, nested)  # `cp -r` onto an existing folder
-    with pytest.raises(Corri2pError, match=r"must lie in unit/cpu/corri2p-<key>/ of the zoo, "
-                       rf"not in unit/cpu/{entry.path.name}/{entry.path.name}/"):
+    with pytest.raises(Corri2pError, match=rf"must lie in unit/cpu/{entry.path.name}/ of the zoo "
+                       rf"\(.*\), not in unit/cpu/{entry.path.name}/{entry.path.name}/"):
         read_entries(copy)
     found, _ = _lookup(copy, identity, "f" * 64, code)
     assert found is not None and found.path == home  # the entry in its place still applies
-    assert "moved or copied into the wrong folder" in capsys.readouterr().err
+    assert "renamed or copied into the wrong folder" in capsys.readouterr().err
     shutil.rmtree(nested)
-    renamed = home.with_name("other_net-" + home.name.rsplit("-", 1)[1])
-    home.rename(renamed)
-    with pytest.raises(Corri2pError, match="must lie in unit/cpu/corri2p-<key>/"):
-        read_entries(copy)
-    found, why = _lookup(copy, identity, "f" * 64, code)
-    assert found is None and "has no corri2p@corrected" in why
+    for name in ("other_net-" + home.name.rsplit("-", 1)[1], "corri2p-0123456789"):
+        moved = home.with_name(name)  # another network's name; another key
+        home.rename(moved)
+        with pytest.raises(Corri2pError, match=f"must lie in unit/cpu/{entry.path.name}/"):
+            read_entries(copy)
+        found, why = _lookup(copy, identity, "f" * 64, code)
+        assert found is None and "has no corri2p@corrected" in why
+        moved.rename(home)
+    assert [e.path for e in read_entries(copy)] == [home]
 
 
 def test_source_digest_follows_the_network_code(tmp_path):

@@ -17,7 +17,8 @@ import hashlib
 import json
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -179,7 +180,7 @@ def _predicted_with(predictions: Path, networks: dict[str, NetworkRun], say: boo
         then = json.loads(record.read_text())
     except FileNotFoundError:
         written = predictions.stat().st_mtime_ns
-        if all((n.folder / "model.pt").stat().st_mtime_ns <= written for n in networks.values()):
+        if all(_changed_ns(n.folder / "model.pt") <= written for n in networks.values()):
             _write_record(record, now)
             return True
         if say:
@@ -202,6 +203,13 @@ def _predicted_with(predictions: Path, networks: dict[str, NetworkRun], say: boo
     return False
 
 
+def _changed_ns(path: Path) -> int:
+    """When ``path`` last changed: its mtime, or its ctime where later (a copy that keeps the
+    mtime, ``cp -p`` or ``shutil.copy2``, still sets the ctime)."""
+    st = path.stat()
+    return max(st.st_mtime_ns, st.st_ctime_ns)
+
+
 def _write_record(record: Path, models: dict[str, str]) -> None:
     tmp = record.with_name(f".{record.name}.tmp{os.getpid()}")
     tmp.write_text(json.dumps(models, sort_keys=True) + "\n")
@@ -212,6 +220,9 @@ def _spec(run: MethodRun, data: Path, test_fingerprint: str) -> PredictSpec:
     """Write the method's ``conf.yaml`` into its folder; the spec of its prediction job."""
     m = run.method
     run.folder.mkdir(parents=True, exist_ok=True)
+    # the old record goes before the file is made again: killed between the new file and its
+    # record, the next run goes by the files' times, never by the old networks' record
+    run.predictions.with_name(NETWORKS_RECORD).unlink(missing_ok=True)
     save_conf({"method": m.name, "config": conf_to_dict(m.conf), "path": str(m.path),
                "options": run.options,
                "networks": {r: conf_to_dict(n.tconf) for r, n in run.networks.items()},
@@ -261,17 +272,26 @@ def ordered_jobs(jobs: list[tuple[float, Job[PredictJob]]], n_jobs: int
     return ordered
 
 
-def cpu_threads(n: int) -> None:
-    """Compute with ``n`` threads in each pool of this process: torch's, OpenCV's and the BLAS
-    under numpy. OpenBLAS starts a thread per core of its own, so two prediction processes on
-    2 cores ran 4 BLAS threads, which cost a job 70 % more CPU time (16.3 s against 9.7 s for
-    DeepI2P's three rows on 40 pairs) for the same bits (docs/ROBUSTNESS.md)."""
+@contextmanager
+def cpu_threads(n: int) -> Iterator[None]:
+    """Compute with ``n`` threads in torch's, OpenCV's and numpy's BLAS pool, restored after.
+    OpenBLAS starts a thread per core of its own, so two prediction processes on 2 cores ran
+    4 BLAS threads: a DeepI2P job of 40 pairs took 16.4 to 17.1 s of CPU time against 9.6 to
+    10.3 s with one, for the same bits (docs/ROBUSTNESS.md). scipy's own OpenBLAS, which the
+    solvers load later, keeps its default: limiting every OpenBLAS (``OPENBLAS_NUM_THREADS=1``)
+    took the same time and gave the same bits."""
     import cv2
     from threadpoolctl import threadpool_limits
 
+    before = torch.get_num_threads(), cv2.getNumThreads()
     torch.set_num_threads(n)
     cv2.setNumThreads(n)
-    threadpool_limits(n, user_api="blas")  # for the process (not a context)
+    try:
+        with threadpool_limits(n, user_api="blas"):
+            yield
+    finally:
+        torch.set_num_threads(before[0])
+        cv2.setNumThreads(before[1])
 
 
 def predict_job(job: PredictJob) -> int:
@@ -279,12 +299,11 @@ def predict_job(job: PredictJob) -> int:
     from ..methods import load_method
     from ..methods.predict import PredictTask, predict_group
 
-    if job.device == "cpu" and job.threads:
-        cpu_threads(job.threads)
     # the parent loaded and checked the methods; this process only predicts with them
     tasks = [PredictTask(load_method(s.config, check_training=False).under(s.protocol),
                          s.runs, s.out, s.options) for s in job.methods]
-    predict_group(tasks, job.test_file, device=job.device, max_pairs=job.max_pairs)
+    with cpu_threads(job.threads) if job.device == "cpu" and job.threads else nullcontext():
+        predict_group(tasks, job.test_file, device=job.device, max_pairs=job.max_pairs)
     for s in job.methods:  # written: record the networks they were predicted with
         _write_record(Path(s.out).with_name(NETWORKS_RECORD), s.models)
     return len(tasks)

@@ -223,12 +223,18 @@ def _check_place(root: Path, f: Path, meta: dict[str, Any]) -> None:
     ``<root>/<dataset>/<profile>/<network>-<key>/`` (an entry copied into another entry's
     folder, or under another network's name, would otherwise be found by its name)."""
     rel = f.parent.relative_to(root).parts
-    want = [str(meta.get("dataset")), str(meta.get("profile")), f"{meta.get('network')}-"]
-    if len(rel) != 3 or list(rel[:2]) != want[:2] or not rel[2].startswith(want[2]):
+    try:
+        key = network_key(meta["config"], meta["data_fingerprint"], meta["version"])
+    except (KeyError, TypeError, ValueError):
+        raise Corri2pError(f"{f}: a zoo entry without a readable config, data_fingerprint and "
+                           "version") from None
+    want = [str(meta.get("dataset")), str(meta.get("profile")), f"{meta.get('network')}-{key}"]
+    if list(rel) != want:
         raise Corri2pError(
-            f"{f}: an entry of {meta.get('network')} for {meta.get('dataset')} / "
-            f"{meta.get('profile')} must lie in {'/'.join(want[:2])}/{want[2]}<key>/ of the zoo, "
-            f"not in {'/'.join(rel)}/ (moved or copied into the wrong folder?)")
+            f"{f}: this entry of {meta.get('network')} for {meta.get('dataset')} / "
+            f"{meta.get('profile')} must lie in {'/'.join(want)}/ of the zoo (its key from its "
+            f"config, data and version), not in {'/'.join(rel)}/ (moved, renamed or copied "
+            "into the wrong folder?)")
 
 
 def _first_differences(a: Any, b: Any, prefix: str = "", limit: int = 3) -> list[str]:
