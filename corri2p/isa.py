@@ -21,8 +21,8 @@ from .errors import Corri2pError
 __all__ = ["ISA_VAR", "AVX2_ENV", "isa_env", "exec_with_isa"]
 
 ISA_VAR = "CORRI2P_ISA"
-# numpy's AVX-512 dispatch targets (the same list in every x86-64 build of numpy 1.24 to 1.26;
-# disabling AVX512F disables those built on it) and torch's / oneDNN's / MKL's AVX2 ceilings
+# numpy's AVX-512 dispatch targets (those of the locked numpy 1.26.4's x86-64 wheel; a name a
+# build does not dispatch only warns) and torch's / oneDNN's / MKL's AVX2 ceilings
 AVX2_ENV = {"ATEN_CPU_CAPABILITY": "avx2", "DNNL_MAX_CPU_ISA": "AVX2",
             "ONEDNN_MAX_CPU_ISA": "AVX2", "MKL_ENABLE_INSTRUCTIONS": "AVX2",
             "NPY_DISABLE_CPU_FEATURES": "AVX512F AVX512CD AVX512_KNL AVX512_KNM AVX512_SKX "
