@@ -18,13 +18,16 @@ import sys
 
 from .errors import Corri2pError
 
-__all__ = ["ISA_VAR", "AVX2_ENV", "isa_env", "exec_with_isa"]
+__all__ = ["ISA_VAR", "TORCH_AVX2_ENV", "AVX2_ENV", "isa_env", "exec_with_isa"]
 
 ISA_VAR = "CORRI2P_ISA"
-# numpy's AVX-512 dispatch targets (those of the locked numpy 1.26.4's x86-64 wheel; a name a
-# build does not dispatch only warns) and torch's / oneDNN's / MKL's AVX2 ceilings
-AVX2_ENV = {"ATEN_CPU_CAPABILITY": "avx2", "DNNL_MAX_CPU_ISA": "AVX2",
-            "ONEDNN_MAX_CPU_ISA": "AVX2", "MKL_ENABLE_INSTRUCTIONS": "AVX2",
+# torch's / oneDNN's / MKL's AVX2 ceilings (also the zoo probes' code paths:
+# corri2p.bench.netprobe.PROBE_ISA_ENV, tests/conftest.py)
+TORCH_AVX2_ENV = {"ATEN_CPU_CAPABILITY": "avx2", "DNNL_MAX_CPU_ISA": "AVX2",
+                  "ONEDNN_MAX_CPU_ISA": "AVX2", "MKL_ENABLE_INSTRUCTIONS": "AVX2"}
+# and numpy's AVX-512 dispatch targets off (those of the locked numpy 1.26.4's x86-64 wheel; a
+# name a build does not dispatch only warns)
+AVX2_ENV = {**TORCH_AVX2_ENV,
             "NPY_DISABLE_CPU_FEATURES": "AVX512F AVX512CD AVX512_KNL AVX512_KNM AVX512_SKX "
                                         "AVX512_CLX AVX512_CNL AVX512_ICL"}
 

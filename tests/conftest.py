@@ -19,8 +19,9 @@ import os
 # set before anything imports torch: the zoo's probes are recorded on them
 # (corri2p.bench.netprobe.PROBE_ISA_ENV), so the tests' own probes, in-process, compare with
 # them on an AVX-512 machine too; tests/test_zoo.py checks the child a plain process starts
-os.environ.update({"ATEN_CPU_CAPABILITY": "avx2", "DNNL_MAX_CPU_ISA": "AVX2",
-                   "ONEDNN_MAX_CPU_ISA": "AVX2", "MKL_ENABLE_INSTRUCTIONS": "AVX2"})
+from corri2p.isa import TORCH_AVX2_ENV  # noqa: E402 (imports neither torch nor numpy)
+
+os.environ.update(TORCH_AVX2_ENV)
 
 import pytest  # noqa: E402
 from runcli import REPO, TINY, doc_files, run_cli  # noqa: E402

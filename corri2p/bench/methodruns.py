@@ -16,7 +16,6 @@ import functools
 import hashlib
 import json
 import math
-import os
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
@@ -31,6 +30,7 @@ from .. import jsonio
 from ..conf import conf_hash, conf_to_dict, save_conf
 from ..filehash import checksum_matches, sha256_file
 from ..logs import get_logger
+from ..safewrite import atomic_write
 from .netcache import NetworkRun, train_seconds, train_steps
 from .scheduler import (
     Job,
@@ -211,9 +211,7 @@ def _changed_ns(path: Path) -> int:
 
 
 def _write_record(record: Path, models: dict[str, str]) -> None:
-    tmp = record.with_name(f".{record.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(models, sort_keys=True) + "\n")
-    os.replace(tmp, record)
+    atomic_write(record, lambda fh: fh.write((json.dumps(models, sort_keys=True) + "\n").encode()))
 
 
 def _spec(run: MethodRun, data: Path, test_fingerprint: str) -> PredictSpec:

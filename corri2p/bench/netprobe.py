@@ -49,6 +49,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from ..errors import Corri2pError
+from ..isa import TORCH_AVX2_ENV
 from ..logs import get_logger
 
 if TYPE_CHECKING:
@@ -73,8 +74,7 @@ TRAIN_RTOL = 1e-3
 # at AVX2, MKL's too (Intel CPUs). On an AVX-512 CPU (AMD Zen 5) the training probe's losses
 # moved by up to 0.6 % from an AVX2 machine's after 2 Adam steps (the first step's sign(g) of
 # near-zero gradients), above TRAIN_RTOL; under these the same as the AVX2 machine's digits.
-PROBE_ISA_ENV = {"ATEN_CPU_CAPABILITY": "avx2", "DNNL_MAX_CPU_ISA": "AVX2",
-                 "ONEDNN_MAX_CPU_ISA": "AVX2", "MKL_ENABLE_INSTRUCTIONS": "AVX2"}
+PROBE_ISA_ENV = TORCH_AVX2_ENV
 PROBE_TIMEOUT_S = 3600  # a paper-profile network takes about a minute
 # the stored probe images are this much larger than the network's crop, so that the training
 # probe's random crop moves
